@@ -1,0 +1,123 @@
+"""The ``frankmj`` command line: thin wrappers that parse arguments, call the library, print results.
+
+Every error frankmj raises on purpose (:class:`~converter.errors.FrankmjError`) is printed as one line
+``frankmj: error: ...`` with exit status 2; nothing else is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+
+from converter import __version__
+from converter.errors import FrankmjError
+
+DESCRIPTION = """\
+frankmj builds MuJoCo models of the human upper airway (jaw, hyoid, tongue, soft palate, face,
+airway) from the ArtiSynth FRANK template, registers them to a subject's segmentations, and runs
+forward and inverse simulations.
+
+Data: the ArtiSynth model library files are read from $FRANKMJ_ARTISYNTH_DIR (a local copy laid out
+like the artisynth_models repository) or downloaded once from the pinned commit.
+Units are SI (m, kg, s) everywhere; the frame is Badin's (+x posterior, +y right, +z up).
+"""
+
+
+def _print_json(obj: object) -> None:
+    print(json.dumps(obj, indent=2, sort_keys=False))
+
+
+def cmd_template_report(args: argparse.Namespace) -> int:
+    from converter.template import build_template
+    from converter.template.report import format_report, template_report
+
+    report = template_report(build_template(args.template))
+    if args.json:
+        _print_json(report)
+    else:
+        print(format_report(report))
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from converter.template import build_template
+    from converter.template.report import format_report, template_report
+
+    t0 = time.perf_counter()
+    template = build_template("frank")
+    report = template_report(template)
+    print(format_report(report))
+    print(f"\nBuilt the template in {time.perf_counter() - t0:.1f} s.")
+    return 0
+
+
+def cmd_data_check(args: argparse.Namespace) -> int:
+    from converter.data import fetch, registry
+
+    paths = sorted(registry())
+    for p in paths:
+        fetch(p)
+    print(f"{len(paths)} ArtiSynth files present and verified")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="frankmj", description=DESCRIPTION,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"frankmj {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("demo", help="build the default template and print its report (start here)")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("template", help="inspect the FRANK template")
+    tsub = p.add_subparsers(dest="template_command", metavar="ACTION")
+    r = tsub.add_parser("report", help="mesh quality, masses, muscle and attachment counts")
+    r.add_argument("--template", default="frank", help="template preset: frank, jaw_hyoid_tongue, jaw_hyoid (default frank)")
+    r.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    r.set_defaults(func=cmd_template_report)
+
+    p = sub.add_parser("data", help="the ArtiSynth library files frankmj uses")
+    dsub = p.add_subparsers(dest="data_command", metavar="ACTION")
+    c = dsub.add_parser("check", help="fetch (or find locally) and hash-check every registered file")
+    c.set_defaults(func=cmd_data_check)
+
+    _add_optional_commands(sub)
+    return parser
+
+
+def _add_optional_commands(sub: argparse._SubParsersAction) -> None:
+    """Subcommands contributed by other subpackages (each module exposes ``add_commands``)."""
+    import importlib
+
+    for module in ("converter.mjcf.cli", "converter.sim.cli", "converter.registration.cli"):
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name and module.startswith(exc.name):
+                continue  # subpackage not present in this build
+            raise
+        mod.add_commands(sub)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "func"):
+        parser.print_help()
+        return 1
+    try:
+        return int(args.func(args) or 0)
+    except FrankmjError as exc:
+        print(f"frankmj: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("frankmj: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,89 @@
+"""Assemble the FRANK-like template from its fragments (jaw-hyoid, tongue, soft palate, face, airway).
+
+Each builder returns a :class:`~converter.template.model.Template` fragment; :func:`merge` joins them
+(names must not collide) and :func:`build_template` wires the cross-part facts (the hyoid rest pose
+implied by the tongue's rest posture, the airway skin bound to the parts present).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import replace
+
+from converter.errors import InputError
+from converter.template.model import Template
+
+COMPONENTS = ("jaw_hyoid", "tongue", "soft_palate", "face", "airway")
+"""Components of the full template, in build order. Pharynx and larynx come later."""
+
+PRESETS: dict[str, tuple[str, ...]] = {
+    "frank": COMPONENTS,
+    "jaw_hyoid_tongue": ("jaw_hyoid", "tongue"),
+    "jaw_hyoid": ("jaw_hyoid",),
+}
+
+
+def merge(name: str, fragments: Iterable[Template]) -> Template:
+    """Join template fragments into one; raises on a duplicate name within any collection."""
+    out = Template(name=name)
+    for frag in fragments:
+        for attr in ("rigid", "soft", "muscles", "ligaments", "exciters", "attachments", "springs", "markers", "skins"):
+            dst, src = getattr(out, attr), getattr(frag, attr)
+            clash = set(dst) & set(src)
+            if clash:
+                raise ValueError(f"template fragments '{frag.name}' and earlier ones both define {attr} {sorted(clash)}")
+            dst.update(src)
+        if frag.jaw_joint is not None:
+            out.jaw_joint = frag.jaw_joint
+        out.notes.extend(frag.notes)
+    return out
+
+
+def build_template(components: Iterable[str] | str = "frank") -> Template:
+    """Build the template from the ArtiSynth library (fetched or from ``FRANKMJ_ARTISYNTH_DIR``).
+
+    ``components`` is a preset name (``"frank"``, ``"jaw_hyoid_tongue"``, ``"jaw_hyoid"``) or an
+    iterable of component names from :data:`COMPONENTS`. The jaw-hyoid component is always included.
+    """
+    if isinstance(components, str):
+        if components not in PRESETS:
+            raise InputError(f"unknown template '{components}'; choose one of {sorted(PRESETS)}")
+        wanted = PRESETS[components]
+        name = components
+    else:
+        wanted = tuple(components)
+        unknown = set(wanted) - set(COMPONENTS)
+        if unknown:
+            raise InputError(f"unknown template components {sorted(unknown)}; known: {list(COMPONENTS)}")
+        name = "+".join(wanted)
+    from converter.template.jaw_hyoid import build_jaw_hyoid
+
+    fragments = [build_jaw_hyoid(with_tongue="tongue" in wanted)]
+    if "tongue" in wanted:
+        from converter.template.tongue import build_tongue
+
+        tongue, hyoid_rest = build_tongue(fragments[0].rigid["jaw"].pose)
+        hyoid = fragments[0].rigid["hyoid"]
+        hyoid.pose = hyoid_rest
+        hyoid.named_poses["rest"] = hyoid_rest
+        spring = fragments[0].springs["hyoid_maxilla"]
+        # ArtiSynth leaves the hyoid (and its spring's rest) at the loaded pose and lets the
+        # attachments override the posture file (up to 0.24 mm); frankmj moves the hyoid to the pose
+        # the posture implies and puts the spring at rest there, so the rest state is consistent.
+        fragments[0].springs["hyoid_maxilla"] = replace(spring, rest_pose=hyoid_rest)
+        fragments.append(tongue)
+    if "soft_palate" in wanted:
+        from converter.template.palate import build_soft_palate
+
+        fragments.append(build_soft_palate())
+    if "face" in wanted:
+        from converter.template.face import build_face
+
+        fragments.append(build_face())
+    template = merge(name, fragments)
+    if "airway" in wanted:
+        from converter.template.airway import build_airway
+
+        skin = build_airway(template)
+        template.skins[skin.name] = skin
+    return template

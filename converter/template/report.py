@@ -1,0 +1,114 @@
+"""The template report: mesh quality per soft part, mass properties per rigid part, function counts.
+
+:func:`template_report` returns the JSON contract printed by ``frankmj template report --json``;
+:func:`format_report` renders it as text with the thesis's template figures alongside.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from converter.quality import mesh_quality
+from converter.template.model import SoftPart, Template
+
+THESIS_TEMPLATE_QUALITY = {
+    # Tang 2017, Tables 3.2 and 3.6 (template column); eta in [0, 1]; None where not given.
+    "tongue": {"eta_mean": 0.4872, "eta_min": 0.0, "n_eta_lt_0_1": 20, "jr_min": 0.0054},
+    "soft_palate": {"eta_mean": 0.7114, "eta_min": None, "n_eta_lt_0_1": None, "jr_min": None},
+    "face": {"eta_mean": 0.5388, "eta_min": None, "n_eta_lt_0_1": None, "jr_min": None},
+}
+
+
+def soft_part_quality(part: SoftPart, nodes: np.ndarray | None = None) -> dict:
+    """Quality figures of one soft part (at its reference nodes unless ``nodes`` is given)."""
+    q = mesh_quality(part.nodes if nodes is None else nodes, part.cells)
+    return {
+        "eta_mean": float(q.eta_mean),
+        "eta_min": float(q.eta_min),
+        "n_eta_lt_0_1": int(q.n_eta_lt_0_1),
+        "jr_min": float(q.jr_min),
+        "n_inverted": int(q.n_inverted),
+        "volume_m3": float(q.volume),
+    }
+
+
+def template_report(t: Template) -> dict:
+    """Per-part figures of a template as a JSON-ready dict (SI units; eta and JR as fractions)."""
+    soft = {}
+    for name, part in t.soft.items():
+        q = soft_part_quality(part)
+        entry = {
+            "nodes": part.n_nodes,
+            "elements": part.n_elements,
+            "elements_by_type": {k: int(len(v)) for k, v in part.cells.items()},
+            **q,
+            "mass_kg": q["volume_m3"] * part.material.density,
+            "material": part.material.kind,
+            "inverted_handling": part.inverted_handling,
+        }
+        for cfg, nodes in part.configurations.items():
+            entry[f"quality_at_{cfg}"] = soft_part_quality(part, nodes)
+        if name in THESIS_TEMPLATE_QUALITY:
+            entry["thesis"] = THESIS_TEMPLATE_QUALITY[name]
+        soft[name] = entry
+    rigid = {
+        name: {"mass_kg": p.mass, "com_m": np.round(p.com, 7).tolist(), "fixed": p.fixed,
+               "com_world_rest_m": np.round(p.pose[:3, :3] @ p.com + p.pose[:3, 3], 7).tolist()}
+        for name, p in t.rigid.items()
+    }
+    muscles = sorted(t.muscles)
+    return {
+        "template": t.name,
+        "soft": soft,
+        "rigid": rigid,
+        "muscles": {
+            "count": len(muscles),
+            "enabled": sum(m.enabled for m in t.muscles.values()),
+            "fibre_segments": sum(m.n_segments for m in t.muscles.values()),
+            "names": muscles,
+        },
+        "exciters": {"count": len(t.exciters), "names": sorted(t.exciters)},
+        "attachments": {name: int(len(a.nodes)) for name, a in t.attachments.items()},
+        "markers": {name: len(s.markers) for name, s in t.markers.items()},
+        "skins": {name: {"vertices": int(len(s.mesh.vertices)), "masters": s.masters} for name, s in t.skins.items()},
+        "notes": t.notes,
+    }
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.2f} %"
+
+
+def format_report(r: dict) -> str:
+    """Human-readable text of :func:`template_report`'s dict."""
+    lines = [f"Template '{r['template']}' (SI units, Badin frame: +x posterior, +y right, +z up)", "", "Soft parts"]
+    hdr = f"  {'part':<12} {'nodes':>6} {'elems':>6} {'volume cm3':>10} {'mass g':>7} {'eta_mean':>9} {'eta_min':>8} {'#<0.1':>6} {'JR_min':>8} {'inv':>4}"
+    lines.append(hdr)
+
+    def row(label: str, e: dict, nodes="", elems="") -> str:
+        vol = f"{e['volume_m3'] * 1e6:10.2f}" if "volume_m3" in e else " " * 10
+        mass = f"{e['mass_kg'] * 1e3:7.1f}" if "mass_kg" in e else " " * 7
+        n = "-" if e.get("n_eta_lt_0_1") is None else str(e["n_eta_lt_0_1"])
+        inv = str(e.get("n_inverted", "-"))
+        return (f"  {label:<12} {nodes!s:>6} {elems!s:>6} {vol} {mass} {_pct(e['eta_mean']):>9} "
+                f"{_pct(e['eta_min']):>8} {n:>6} {_pct(e['jr_min']):>8} {inv:>4}")
+
+    for name, e in r["soft"].items():
+        lines.append(row(name, e, e["nodes"], e["elements"]))
+        for key, q in e.items():
+            if key.startswith("quality_at_"):
+                lines.append(row(f"  @{key[11:]}", q))
+        if "thesis" in e:
+            lines.append(row("  thesis", e["thesis"]))
+    lines += ["", "Rigid parts"]
+    for name, e in r["rigid"].items():
+        com = ", ".join(f"{c:.5f}" for c in e["com_m"])
+        lines.append(f"  {name:<10} {'fixed' if e['fixed'] else 'dynamic':<8} mass {e['mass_kg']:.5f} kg  COM (body-local) ({com}) m")
+    m = r["muscles"]
+    lines += ["", f"Muscles: {m['count']} ({m['enabled']} enabled, {m['fibre_segments']} fibre segments); exciters: {r['exciters']['count']}"]
+    lines.append("Attachments: " + ", ".join(f"{k} {v}" for k, v in r["attachments"].items()))
+    if r["skins"]:
+        lines.append("Skins: " + ", ".join(f"{k} ({v['vertices']} vertices; masters {', '.join(v['masters'])})" for k, v in r["skins"].items()))
+    for note in r["notes"]:
+        lines.append(f"Note: {note}")
+    return "\n".join(lines)
