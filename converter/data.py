@@ -111,6 +111,7 @@ def fetch(path: str) -> Path:
 def _download(entry: RegistryEntry) -> Path:
     import pooch  # imported lazily: only needed when no local copy is configured
 
+    pooch.get_logger().setLevel("WARNING")  # no per-file chatter; errors are reported below
     cache = Path(os.environ.get("FRANKMJ_CACHE", pooch.os_cache("frankmj"))) / COMMIT[:12]
     fetcher = pooch.create(
         path=cache,

@@ -9,3 +9,21 @@ _SHARED = Path(__file__).resolve().parents[2] / "shared" / "artisynth_models"
 if "FRANKMJ_ARTISYNTH_DIR" not in os.environ and _SHARED.is_dir():
     os.environ["FRANKMJ_ARTISYNTH_DIR"] = str(_SHARED)
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+import json  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def oracle():
+    """Load an independently derived table from the library copy's ``oracle/`` folder (tests only)."""
+
+    def load(name: str):
+        path = Path(os.environ.get("FRANKMJ_ARTISYNTH_DIR", "")) / "oracle" / name
+        if not path.is_file():
+            pytest.skip(f"oracle table {name} not available")
+        return json.loads(path.read_text()) if name.endswith(".json") else path.read_text()
+
+    return load

@@ -188,3 +188,33 @@ def signed_volumes_sign(mesh: VolumeMesh, rtol: float = 1e-12) -> dict[str, np.n
     scale = float(np.linalg.norm(np.ptp(x, axis=0))) ** 3 if len(x) else 1.0
     tol = rtol * scale
     return {k: np.where(v > tol, 1, np.where(v < -tol, -1, 0)).astype(np.int8) for k, v in vols.items()}
+
+
+FLIP: dict[str, tuple[int, ...]] = {
+    "tet": (0, 2, 1, 3),
+    "pyramid": (0, 3, 2, 1, 4),
+    "wedge": (0, 2, 1, 3, 5, 4),
+    "hex": (3, 2, 1, 0, 7, 6, 5, 4),
+}
+"""Per cell type, the column permutation that mirrors a cell (turns its orientation inside out)."""
+
+
+def reoriented(mesh: VolumeMesh) -> tuple[VolumeMesh, dict[str, np.ndarray]]:
+    """Return a copy of ``mesh`` in which every negatively oriented cell is mirrored with :data:`FLIP`.
+
+    Returns:
+        ``(mesh_copy, flipped)`` where ``flipped[type]`` is the boolean mask of the rows that were
+        mirrored. Flat cells (sign 0) are left alone; nodes, ids and row order are unchanged.
+    """
+    signs = signed_volumes_sign(mesh)
+    cells: dict[str, np.ndarray] = {}
+    flipped: dict[str, np.ndarray] = {}
+    for kind, conn in mesh.cells.items():
+        conn = np.array(conn, copy=True)
+        neg = signs[kind] < 0
+        conn[neg] = conn[neg][:, list(FLIP[kind])]
+        cells[kind] = conn
+        flipped[kind] = neg
+    out = VolumeMesh(nodes=mesh.nodes.copy(), cells=cells, cell_ids={k: v.copy() for k, v in mesh.cell_ids.items()},
+                     node_ids=mesh.node_ids.copy(), source=mesh.source)
+    return out, flipped

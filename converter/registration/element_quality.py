@@ -25,6 +25,7 @@ from converter.registration.elements import (
     FloatArray,
     IntArray,
     corner_matrices,
+    gauss_rule,
     ideal_corner_inverses,
 )
 
@@ -64,18 +65,14 @@ def _tet_volume(a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray) -> F
 
 
 def _volumes(x: FloatArray, kind: str) -> FloatArray:
-    splits = {
-        "tet": [(0, 1, 2, 3)],
-        "pyramid": [(0, 1, 2, 4), (0, 2, 3, 4)],
-        "wedge": [(0, 1, 2, 3), (1, 2, 3, 4), (2, 3, 4, 5)],
-        "hex": [(0, 1, 3, 4), (1, 2, 3, 6), (1, 3, 4, 6), (1, 4, 5, 6), (3, 4, 6, 7)],
-    }[kind]
-    if kind == "hex":  # exact trilinear volume: mean of the two symmetric 5-tet splits
-        alt = [(0, 1, 2, 5), (0, 2, 3, 7), (0, 2, 5, 7), (0, 4, 5, 7), (2, 5, 6, 7)]
-        v1 = sum(_tet_volume(*(x[:, i] for i in t)) for t in splits)
-        v2 = sum(_tet_volume(*(x[:, i] for i in t)) for t in alt)
-        return 0.5 * (v1 + v2)
-    return sum(_tet_volume(*(x[:, i] for i in t)) for t in splits)
+    """Signed volumes; exact for trilinear hexes and wedges (Gauss rule integrates det J exactly)."""
+    if kind == "tet":
+        return _tet_volume(x[:, 0], x[:, 1], x[:, 2], x[:, 3])
+    if kind == "pyramid":
+        return _tet_volume(x[:, 0], x[:, 1], x[:, 2], x[:, 4]) + _tet_volume(x[:, 0], x[:, 2], x[:, 3], x[:, 4])
+    rule = gauss_rule(kind)
+    jac = np.einsum("qak,eai->eqik", rule.dn, x)
+    return np.linalg.det(jac) @ rule.weights
 
 
 def mesh_quality(nodes: FloatArray, cells: dict[str, IntArray]) -> QualityReport:

@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from converter.data import fetch
 from converter.errors import FormatError
+from converter.geometry import closest_points_on_mesh
 from converter.io.points import read_points, read_transform
 from converter.io.surface import read_surface
 from converter.template.model import (
@@ -240,7 +241,7 @@ def build_markers(meshes: dict[str, SurfaceMesh], info: dict[str, tuple[str, str
             pos[name] = pos[name] * np.array([1.0, 0.0, 1.0])  # unpaired: onto the mid-sagittal plane
     for b in ("jaw", "hyoid"):
         proj = [n for n in names if body[n] == b and not (n.endswith("tmj") or n.endswith("Com"))]
-        closest, _, _ = trimesh.proximity.closest_point(_trimesh(meshes[b]), np.array([pos[n] for n in proj]))
+        closest, _, _ = closest_points_on_mesh(np.array([pos[n] for n in proj]), meshes[b].vertices, meshes[b].faces)
         for n, p in zip(proj, closest):
             pos[n] = np.asarray(p)
     return {n: BodyPoint(body[n], pos[n]) for n in names}

@@ -1,0 +1,209 @@
+"""Uniform tensor-product B-spline lattices for free-form deformation (thesis eqs. 3.16-3.18).
+
+A lattice has an ``origin`` (m), proper orthonormal ``axes`` (columns), a ``spacing`` (3,) m and a
+number of ``cells`` (3,). A world point ``x`` has lattice coordinates
+``u_k = axes[:, k] . (x - origin) / spacing_k`` in ``[0, cells_k]``. Control points are indexed
+C-order over ``(i, j, k)``; with ``degree`` 1 (SPFFD) there are ``cells + 1`` per axis at
+``u = 0..cells``, with ``degree`` 3 (cubic, the diffeomorphic baseline) ``cells + 3`` at
+``u = -1..cells + 1``. In both cases the undeformed control points reproduce the identity map.
+
+Injectivity (thesis §3.1.4 prescribes 1/3 of the spacing, after Choi & Lee 2000). For the *linear*
+lattice that bound is not sufficient: with corner displacements of 0.29 h the trilinear map of a cell
+degenerates (see the tests). A sufficient bound is the Lipschitz argument: if every control-point
+displacement has Euclidean norm ``<= r`` then every column of the displacement gradient has norm
+``<= 2 r / h_k``, so ``||grad d||_2 <= 2 r sqrt(sum_k h_k^-2) < 1`` makes ``x + d(x)`` injective on
+the (convex) lattice box. :func:`injective_radius` returns that ``r`` for a ratio; the SPFFD default
+ratio :data:`TRILINEAR_SAFE_RATIO` = 1/(2 sqrt 3) ~ 0.289 (of the spacing, for cubic cells) is the
+largest with a guarantee. For the cubic lattice the Choi & Lee bound is per component: ``|d_k| <
+h_k / 2.48`` (we use 0.4, as Rueckert et al. 2006).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+
+from converter.errors import InputError
+from converter.registration.elements import FloatArray, IntArray
+from converter.registration.rigid import principal_frame
+
+TRILINEAR_SAFE_RATIO = 1.0 / (2.0 * np.sqrt(3.0))
+"""Largest control-point displacement / spacing for which a linear lattice is provably injective."""
+
+CUBIC_SAFE_RATIO = 0.4
+"""Per-component displacement / spacing bound of a cubic lattice (Choi & Lee 2000: 1/2.48)."""
+
+
+def _basis_1d(t: FloatArray, degree: int) -> tuple[FloatArray, FloatArray]:
+    """Values and derivatives (Q, degree + 1) of the uniform B-spline pieces at cell offsets t."""
+    if degree == 1:
+        return np.stack([1 - t, t], axis=1), np.stack([-np.ones_like(t), np.ones_like(t)], axis=1)
+    if degree == 3:
+        t2, t3 = t * t, t * t * t
+        val = np.stack([(1 - t) ** 3, 3 * t3 - 6 * t2 + 4, -3 * t3 + 3 * t2 + 3 * t + 1, t3], axis=1) / 6.0
+        der = np.stack([-3 * (1 - t) ** 2, 9 * t2 - 12 * t, -9 * t2 + 6 * t + 3, 3 * t2], axis=1) / 6.0
+        return val, der
+    raise InputError(f"lattice degree must be 1 or 3, got {degree}")
+
+
+def _cell_and_offset(u: FloatArray, cells: int) -> tuple[IntArray, FloatArray]:
+    i = np.clip(np.floor(u).astype(np.int64), 0, cells - 1)
+    return i, u - i
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """A uniform B-spline lattice (see module docstring)."""
+
+    origin: FloatArray
+    axes: FloatArray
+    spacing: FloatArray
+    cells: IntArray
+    degree: int = 1
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        extra = 1 if self.degree == 1 else 3
+        return tuple(int(c) + extra for c in self.cells)  # type: ignore[return-value]
+
+    @property
+    def n_control(self) -> int:
+        return int(np.prod(self.shape))
+
+    @property
+    def volume(self) -> float:
+        return float(np.prod(self.spacing * self.cells))
+
+    @cached_property
+    def control_points(self) -> FloatArray:
+        """Rest control-point positions (n_control, 3) m."""
+        off = 0 if self.degree == 1 else -1
+        grids = [np.arange(n) + off for n in self.shape]
+        u = np.stack([g.ravel() for g in np.meshgrid(*grids, indexing="ij")], axis=1).astype(float)
+        return self.from_lattice(u)
+
+    def to_lattice(self, x: FloatArray) -> FloatArray:
+        return (np.asarray(x) - self.origin) @ self.axes / self.spacing
+
+    def from_lattice(self, u: FloatArray) -> FloatArray:
+        return (u * self.spacing) @ self.axes.T + self.origin
+
+    def _pieces(self, x: FloatArray, derivative: int | None = None) -> tuple[IntArray, FloatArray]:
+        """Control indices (N, m) and weights (N, m) (or d/du_derivative weights)."""
+        u = self.to_lattice(x)
+        ids, ws = [], []
+        for k in range(3):
+            i, t = _cell_and_offset(u[:, k], int(self.cells[k]))
+            val, der = _basis_1d(t, self.degree)
+            ids.append(i[:, None] + np.arange(self.degree + 1))
+            ws.append(der if derivative == k else val)
+        ny, nz = self.shape[1], self.shape[2]
+        idx = (ids[0][:, :, None, None] * ny + ids[1][:, None, :, None]) * nz + ids[2][:, None, None, :]
+        w = ws[0][:, :, None, None] * ws[1][:, None, :, None] * ws[2][:, None, None, :]
+        n = len(u)
+        return idx.reshape(n, -1), w.reshape(n, -1)
+
+    def basis(self, x: FloatArray, derivative: int | None = None) -> sp.csr_matrix:
+        """Sparse (N, n_control) matrix B with deformed points ``B @ P`` (eq. 3.17)."""
+        idx, w = self._pieces(np.asarray(x, dtype=float).reshape(-1, 3), derivative)
+        n, m = idx.shape
+        rows = np.repeat(np.arange(n), m)
+        return sp.csr_matrix((w.ravel(), (rows, idx.ravel())), shape=(n, self.n_control))
+
+    def smoothness(self) -> sp.csr_matrix:
+        """Scalar matrix S (n_control, n_control): ``sum_c d_c^T S d_c = int ||grad d||^2 dV`` (eq. 3.18), m."""
+        gl_t, gl_w = np.polynomial.legendre.leggauss(4)
+        t = (gl_t + 1) / 2
+        w = gl_w / 2
+        mats = []
+        for k in range(3):
+            n_cells = int(self.cells[k])
+            n_ctrl = self.shape[k]
+            val, der = _basis_1d(t, self.degree)
+            m_loc = np.einsum("q,qa,qb->ab", w, val, val)
+            g_loc = np.einsum("q,qa,qb->ab", w, der, der)
+            m1 = np.zeros((n_ctrl, n_ctrl))
+            g1 = np.zeros((n_ctrl, n_ctrl))
+            for c in range(n_cells):
+                sl = slice(c, c + self.degree + 1)
+                m1[sl, sl] += m_loc
+                g1[sl, sl] += g_loc
+            mats.append((sp.csr_matrix(m1), sp.csr_matrix(g1)))
+        h = self.spacing
+        (mx, gx), (my, gy), (mz, gz) = mats
+        s = (
+            sp.kron(gx, sp.kron(my, mz)) * (h[1] * h[2] / h[0])
+            + sp.kron(mx, sp.kron(gy, mz)) * (h[0] * h[2] / h[1])
+            + sp.kron(mx, sp.kron(my, gz)) * (h[0] * h[1] / h[2])
+        )
+        return sp.csr_matrix(s)
+
+    def jacobian_dets(self, control: FloatArray, samples: int = 3) -> FloatArray:
+        """det of the deformation gradient at ``samples^3`` points per cell (cells,) x samples^3.
+
+        ``control`` (n_control, 3) are deformed control points. Includes cell corners for
+        ``samples >= 2``. Values are relative (1 for the undeformed lattice).
+        """
+        s = np.linspace(0.0, 1.0, samples) if samples > 1 else np.array([0.5])
+        s = np.clip(s, 1e-9, 1 - 1e-9)
+        cgrid = np.stack([g.ravel() for g in np.meshgrid(*[np.arange(c) for c in self.cells], indexing="ij")], axis=1)
+        sgrid = np.stack([g.ravel() for g in np.meshgrid(s, s, s, indexing="ij")], axis=1)
+        u = (cgrid[:, None, :] + sgrid[None, :, :]).reshape(-1, 3)
+        x = self.from_lattice(u)
+        cols = [self.basis(x, derivative=k) @ control / self.spacing[k] for k in range(3)]
+        jac = np.stack(cols, axis=-1) @ self.axes.T  # world deformation gradient
+        return np.linalg.det(jac).reshape(len(cgrid), -1)
+
+
+def fit_lattice(points: FloatArray, spacing: float, degree: int = 1, margin: float = 0.05, axes: FloatArray | None = None) -> Lattice:
+    """Lattice of cubic cells of edge ``spacing`` (m) covering ``points`` (N, 3).
+
+    Aligned with the principal axes of the points (thesis §3.1.4) unless ``axes`` is given; the box
+    is grown by ``margin`` (fraction of each extent, at least 1 % of the spacing) on every side.
+    """
+    points = np.asarray(points, dtype=float)
+    if spacing <= 0:
+        raise InputError(f"lattice spacing must be positive, got {spacing}")
+    c, ax = principal_frame(points) if axes is None else (points.mean(axis=0), np.asarray(axes, dtype=float))
+    local = (points - c) @ ax
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    pad = np.maximum(margin * (hi - lo), 0.01 * spacing)
+    lo, hi = lo - pad, hi + pad
+    cells = np.maximum(np.ceil((hi - lo) / spacing).astype(np.int64), 1)
+    centre = (lo + hi) / 2
+    start = centre - cells * spacing / 2
+    return Lattice(c + start @ ax.T, ax, np.full(3, float(spacing)), cells, degree)
+
+
+def injective_radius(lattice: Lattice, ratio: float = TRILINEAR_SAFE_RATIO) -> float:
+    """Euclidean displacement bound ``ratio * sqrt(3) / sqrt(sum h_k^-2)`` (= ratio * h for cubes), m."""
+    return float(ratio * np.sqrt(3.0) / np.sqrt(np.sum(lattice.spacing**-2.0)))
+
+
+def clamp_ball(displacement: FloatArray, radius: float) -> tuple[FloatArray, np.ndarray]:
+    """Scale displacements (n, 3) longer than ``radius`` back onto the ball; returns (d, clamped mask)."""
+    norm = np.linalg.norm(displacement, axis=1)
+    over = norm > radius
+    out = displacement.copy()
+    out[over] *= (radius / norm[over])[:, None]
+    return out, over
+
+
+def clamp_box(displacement: FloatArray, lattice: Lattice, ratio: float = CUBIC_SAFE_RATIO) -> tuple[FloatArray, np.ndarray]:
+    """Clip each lattice-frame displacement component to ``ratio * spacing_k``; returns (d, clamped mask)."""
+    local = displacement @ lattice.axes
+    lim = ratio * lattice.spacing
+    clipped = np.clip(local, -lim, lim)
+    over = np.any(np.abs(local) > lim, axis=1)
+    return clipped @ lattice.axes.T, over
+
+
+def random_bounded_displacements(lattice: Lattice, ratio: float, rng: np.random.Generator) -> FloatArray:
+    """Random control-point displacements uniform in the ball of radius ``injective_radius(ratio)``."""
+    r = injective_radius(lattice, ratio)
+    d = rng.normal(size=(lattice.n_control, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return d * (r * rng.uniform(size=(lattice.n_control, 1)) ** (1 / 3))
