@@ -8,12 +8,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+
 import time
 from collections.abc import Sequence
 
 from converter import __version__
 from converter.errors import FrankmjError
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede the first mujoco import
 
 DESCRIPTION = """\
 frankmj builds MuJoCo models of the human upper airway (jaw, hyoid, tongue, soft palate, face,

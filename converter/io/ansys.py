@@ -24,6 +24,12 @@ pyramid ``I J K L M M M M``, tet ``I J K K M M M M``) and converted to frankmj's
 (:mod:`converter.io.volume`), keeping the orientation of the file. Rows listing the element's nodes
 first and padding with zeros (``a b c d 0 0 0 0``, as in ``palate/geometry/softPalate_adjustV1.elem``)
 are taken in the listed order.
+
+Orientation in the library files (kept as stored; see :func:`converter.io.volume.reoriented`):
+``tongue3d/geometry/tongue.elem`` has all 740 hexes positive; the face meshes
+(``face/geometry/badinface_oop_csa_midsagittal.elem``) store all 6024 hexes clockwise (negative)
+but their 318 wedges positive; ``palate/geometry/softPalate_adjustV1.elem`` has 17 of 4119 tets
+inverted.
 """
 
 from __future__ import annotations
@@ -192,7 +198,8 @@ def read_ansys_elements(path: str | Path) -> AnsysElements:
         if nums is None or len(nums) != 14:
             bad = next((t for t in text.split() if not t.isdigit()), None)
             if bad is not None:
-                raise FormatError(path, f"invalid value {bad!r} (expected 14 non-negative integer columns)", line=lineno)
+                raise FormatError(path, f"invalid value {bad!r} (expected 14 non-negative integer columns)",
+                                  line=lineno)
             fixed = _fixed_width_ints(text, widths)
             if fixed is not None and len(fixed) == 14:
                 nums = fixed

@@ -117,7 +117,8 @@ def _esel_ids(path: str | Path, lineno: int, fields: list[str]) -> list[int]:
     while nums and nums[-1] == "":
         nums.pop()
     if not 1 <= len(nums) <= 3 or not all(re.fullmatch(r"\d+", s) for s in nums):
-        raise FormatError(path, f"ESEL range must be 'a[,b[,inc]]' with positive integers, got {','.join(fields[4:])!r}",
+        got = ",".join(fields[4:])
+        raise FormatError(path, f"ESEL range must be 'a[,b[,inc]]' with positive integers, got {got!r}",
                           line=lineno)
     a = int(nums[0])
     b = int(nums[1]) if len(nums) > 1 else a
@@ -204,23 +205,24 @@ def read_muscle_elements(path: str | Path, max_id: int | None = None) -> dict[st
 # fibre arrays shared by Fibers.mac and the face macro
 
 
-def _fibre_tables(
-    path: str | Path, assigns: list[ApdlAssignment], layout: str
-) -> tuple[dict[int, tuple[int, int]], dict[tuple[int, int], tuple[int, int]], dict[tuple[int, int, int], tuple[int, int]]]:
+_Table = dict[tuple[int, ...], tuple[int, int]]
+
+
+def _fibre_tables(path: str | Path, assigns: list[ApdlAssignment], layout: str) -> tuple[_Table, _Table, _Table]:
     """Collect NB_FIBERS, NB_NODES_FIBER and FIBER, keyed (muscle), (muscle, fibre), (muscle, fibre, node).
 
     ``layout`` is ``"node,fibre,muscle"`` (tongue ``Fibers.mac``) or ``"muscle,fibre,node"`` (face).
     Values are ``(value, line)``.
     """
-    nb_fibers: dict[int, tuple[int, int]] = {}
-    nb_nodes: dict[tuple[int, int], tuple[int, int]] = {}
-    fiber: dict[tuple[int, int, int], tuple[int, int]] = {}
+    nb_fibers: _Table = {}
+    nb_nodes: _Table = {}
+    fiber: _Table = {}
     tongue = layout == "node,fibre,muscle"
     for a in assigns:
         if a.name == "NB_FIBERS":
             if len(a.indices) != 1:
                 raise FormatError(path, "NB_FIBERS needs one subscript (muscle)", line=a.line)
-            nb_fibers[a.indices[0]] = (a.int_value(path), a.line)
+            nb_fibers[(a.indices[0],)] = (a.int_value(path), a.line)
         elif a.name == "NB_NODES_FIBER":
             if len(a.indices) != 2:
                 raise FormatError(path, "NB_NODES_FIBER needs two subscripts", line=a.line)
@@ -237,14 +239,14 @@ def _fibre_tables(
 def _chains(
     path: str | Path,
     muscle: int,
-    nb_fibers: dict[int, tuple[int, int]],
-    nb_nodes: dict[tuple[int, int], tuple[int, int]],
-    fiber: dict[tuple[int, int, int], tuple[int, int]],
+    nb_fibers: _Table,
+    nb_nodes: _Table,
+    fiber: _Table,
 ) -> list[list[int]]:
     """The node-id chains of one muscle (1-based muscle index), validated."""
-    if muscle not in nb_fibers:
+    if (muscle,) not in nb_fibers:
         return []
-    count, line = nb_fibers[muscle]
+    count, line = nb_fibers[(muscle,)]
     chains: list[list[int]] = []
     for f in range(1, count + 1):
         if (muscle, f) not in nb_nodes:
@@ -283,7 +285,7 @@ def read_fibers(
     """
     assigns = parse_assignments(path)
     nb_fibers, nb_nodes, fiber = _fibre_tables(path, assigns, "node,fibre,muscle")
-    for m, (_, line) in nb_fibers.items():
+    for (m,), (_, line) in nb_fibers.items():
         if not 1 <= m <= len(bundle_names):
             raise FormatError(path, f"NB_FIBERS({m}): muscle index outside 1..{len(bundle_names)} "
                               f"(the {len(bundle_names)} bundle names given)", line=line)
@@ -317,7 +319,7 @@ def read_face_muscles(path: str | Path) -> dict[str, list[np.ndarray]]:
     nb_fibers, nb_nodes, fiber = _fibre_tables(path, assigns, "muscle,fibre,node")
     names = {a.indices[0]: a.str_value() for a in assigns if a.name == "ACTIV" and len(a.indices) == 1}
     nb = next((a for a in assigns if a.name == "NB_MUSCLES" and not a.indices), None)
-    muscles = sorted(set(nb_fibers) | set(names))
+    muscles = sorted({m for (m,) in nb_fibers} | set(names))
     if nb is not None:
         n_declared = nb.int_value(path)
         if muscles and muscles[-1] > n_declared:

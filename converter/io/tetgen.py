@@ -72,8 +72,8 @@ def read_tetgen_nodes(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     for i, (lineno, text) in enumerate(body):
         toks = text.split()
         if len(toks) != ncol:
-            raise FormatError(path, f"expected {ncol} columns (index x y z{' + attributes/marker' if ncol > 4 else ''}), "
-                              f"got {len(toks)}", line=lineno)
+            extra = " + attributes/marker" if ncol > 4 else ""
+            raise FormatError(path, f"expected {ncol} columns (index x y z{extra}), got {len(toks)}", line=lineno)
         idx[i] = parse_int(toks[0], path, lineno, "point index")
         xyz[i] = split_numbers(" ".join(toks[1:4]), path, lineno, what="coordinate")
     _check_sequential(idx, path, [ln for ln, _ in body], "point")

@@ -42,7 +42,7 @@ class CorrespondenceConfig:
     max_normal_angle_deg: float = 60.0
     distance_factor: float = 3.0
     min_reject_distance: float = 0.05
-    reverse_samples: int = 3000
+    reverse_samples: int = 2000
     reject_boundary: bool = True
     seed: int = 0
 
@@ -149,7 +149,7 @@ def reverse_pairs(
     length_scale: float,
 ) -> Pairs:
     """Target sample points (S, 3) with normals projected on the current source surface."""
-    src = TriangleMeshIndex(x, faces, k=4)
+    src = TriangleMeshIndex(x, faces, k=2)
     cp = src.query(samples)
     cos = np.einsum("ci,ci->c", cp.normal, sample_normals)
     keep = _keep(cp.distance, cos, cp.on_boundary, cfg, length_scale)

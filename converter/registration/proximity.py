@@ -95,7 +95,7 @@ def _project_triangles(p: FloatArray, a: FloatArray, b: FloatArray, c: FloatArra
 class TriangleMeshIndex:
     """Closest-point index of one triangle mesh (``vertices`` (V, 3) m, ``faces`` (F, 3))."""
 
-    def __init__(self, vertices: FloatArray, faces: IntArray, k: int = 4) -> None:
+    def __init__(self, vertices: FloatArray, faces: IntArray, k: int = 3) -> None:
         self.vertices = np.asarray(vertices, dtype=float)
         self.faces = np.asarray(faces, dtype=np.int64)
         self.k = min(k, len(self.vertices))

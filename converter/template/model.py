@@ -22,6 +22,8 @@ from typing import Literal
 
 import numpy as np
 
+from converter.io.surface import SurfaceMesh  # (vertices (V,3) m, faces (F,3)); re-exported
+
 Side = Literal["left", "right", "mid"]
 
 
@@ -47,14 +49,6 @@ class Provenance:
             "matrix": np.asarray(self.matrix).round(12).tolist(),
             "notes": self.notes,
         }
-
-
-@dataclass
-class SurfaceMesh:
-    """A triangle surface: ``vertices`` (V,3) in metres, ``faces`` (F,3) 0-based."""
-
-    vertices: np.ndarray
-    faces: np.ndarray
 
 
 # ---------------------------------------------------------------------------------------------

@@ -170,7 +170,8 @@ def test_classify_element_patterns():
 
 def test_error_wrong_column_count(tmp_path, check_error):
     node = _cube_nodes(tmp_path)
-    elem = _write(tmp_path, "bad.elem", _elem_line(range(1, 9), 1) + "\n" + "     1     2     3     4     5     6     7     8     1\n")
+    nine = "".join(f"{v:6d}" for v in (1, 2, 3, 4, 5, 6, 7, 8, 1))
+    elem = _write(tmp_path, "bad.elem", _elem_line(range(1, 9), 1) + "\n" + nine + "\n")
     with pytest.raises(FormatError) as exc:
         read_ansys_elements(elem)
     check_error(exc, elem, 2, "expected 14 integer columns, got 9")
@@ -206,7 +207,8 @@ def test_error_non_numeric_and_nan_coordinates(tmp_path, check_error):
 
 def test_error_unknown_node_and_bad_pattern(tmp_path, check_error):
     node = _cube_nodes(tmp_path)
-    elem = _write(tmp_path, "u.elem", _elem_line(range(1, 9), 1) + "\n" + _elem_line([1, 2, 3, 4, 5, 6, 7, 99], 2) + "\n")
+    text = _elem_line(range(1, 9), 1) + "\n" + _elem_line([1, 2, 3, 4, 5, 6, 7, 99], 2) + "\n"
+    elem = _write(tmp_path, "u.elem", text)
     with pytest.raises(FormatError) as exc:
         read_ansys_mesh(node, elem)
     check_error(exc, elem, 2, "unknown node id 99", "element 2")

@@ -1,0 +1,1 @@
+"""MuJoCo MJCF generation: tet splitting, materials, the model writer."""

@@ -1,0 +1,385 @@
+"""Template -> ``mujoco.MjSpec``: rigid bodies, TMJ, hyoid spring, flex soft tissue, tendon muscles.
+
+The writer loads ``mjcf_templates/base.xml`` (options, defaults, visual, lights, cameras) and
+extends it with :class:`mujoco.MjSpec` calls; no XML text is assembled by hand.
+
+How each part of the template is realised (SI units, Badin frame):
+
+* **Fixed bones** (cranium, maxilla): mesh geoms on the world body.
+* **Jaw**: body frame = OBJ frame placed at the rest pose. Symmetric TMJ: slide joints along world
+  x and z for the bicondylar midpoint, then a hinge about the condylar (y) axis through it; a joint
+  equality couples the slides so the condyles follow the cubic guide z = f(s), s = -dx (the guide
+  profile is exactly cubic, polycoef = (0, -a1, a2, -a3, 0)). The posterior wall is the slide-x limit
+  (dx <= 0); the lateral walls act on lateral motion, which the symmetric joint does not have; the
+  bite planes are small spheres on the jaw at ``lbite``/``rbite`` colliding with plane geoms placed
+  through the planes' IP origins (shifted by the sphere radius), so the teeth cannot close past IP.
+* **Hyoid**: three world-axis slide joints with the frame spring's translational stiffness and a
+  ball joint with its rotational stiffness (MuJoCo's ball spring is the axis-angle spring of
+  ArtiSynth's RotAxisFrameMaterial), all at rest at the template's rest pose; body damping as joint
+  damping.
+* **Soft parts**: an explicit 3D flex over a conforming, all-positive tet split of the elements
+  (:mod:`converter.mjcf.tetsplit`); each free node is a world-child body with three slide joints and
+  a lumped mass; nodes attached to a bone are flex vertices in that bone's frame (exact, no
+  constraint rows); fixed nodes are vertices on the world body.
+* **Muscles**: every fibre segment is a two-site spatial tendon with an actuator
+  (:mod:`converter.mjcf.muscles`): Peck law for jaw muscles, constant force for tongue fibres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from converter.errors import InputError
+from converter.mjcf import muscles as mj_muscles
+from converter.mjcf.material import flex_elasticity
+from converter.mjcf.tetsplit import split_to_tets
+from converter.template.model import (
+    BodyPoint,
+    EmbeddedPoint,
+    NodePoint,
+    RigidPart,
+    SoftPart,
+    Template,
+    WorldPoint,
+)
+
+BASE_SCENE = Path(__file__).resolve().parents[2] / "mjcf_templates" / "base.xml"
+
+BITE_SPHERE_RADIUS = 0.001  # m
+JAW_HINGE_RANGE = (-0.6, 0.25)  # rad about +y from the rest pose (positive closes); bite planes stop closing
+JAW_TRAVEL_RANGE = (-0.012, 0.0)  # m of world-x condyle travel: forward up to the end of the guide
+VERTEX_SITE = "{part}_n{node}"
+VERTEX_BODY = "{part}_v{node}"
+CONTACT_STOP = 4  # contype/conaffinity bit for the bite stops
+
+
+@dataclass
+class WriterOptions:
+    """Choices of the MJCF writer.
+
+    ``soft_parts``: which soft parts to include (None = all in the template). ``elastic3d``: 1 for
+    MuJoCo's Stable Neo-Hookean material (robust at large strain; not writable to XML, see
+    :mod:`converter.mjcf.export`), 0 for Saint Venant-Kirchhoff.
+    """
+
+    timestep: float = 0.005
+    soft_parts: tuple[str, ...] | None = None
+    elastic3d: int = 1
+    vertex_radius: float = 0.0005
+    include_disabled_muscles: bool = False
+
+
+@dataclass
+class ModelIndex:
+    """What the writer created, by template name (serialised to ``model.json``)."""
+
+    bodies: dict[str, str] = field(default_factory=dict)
+    flexes: dict[str, dict] = field(default_factory=dict)
+    muscles: dict[str, dict] = field(default_factory=dict)
+    exciters: dict[str, dict[str, float]] = field(default_factory=dict)
+    markers: dict[str, str] = field(default_factory=dict)
+    joints: dict[str, list[str]] = field(default_factory=dict)
+    tmj: dict = field(default_factory=dict)
+    mass_damping: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def _quat(R: np.ndarray) -> list[float]:
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return [float(w), float(x), float(y), float(z)]
+
+
+def _add_mesh(spec: mujoco.MjSpec, name: str, part: RigidPart) -> str:
+    mesh = spec.add_mesh(name=name)
+    mesh.file = f"{name}.obj"
+    return name
+
+
+def _rigid_body(spec: mujoco.MjSpec, part: RigidPart, index: ModelIndex) -> mujoco.MjsBody:
+    if part.fixed:
+        body = spec.worldbody
+        geom_name = part.name
+    else:
+        body = spec.worldbody.add_body(name=part.name, pos=part.pose[:3, 3].tolist(), quat=_quat(part.pose[:3, :3]))
+        body.explicitinertial = True
+        body.mass = part.mass
+        body.ipos = part.com.tolist()
+        I = part.inertia
+        body.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
+        geom_name = f"{part.name}_mesh"
+    g = body.add_geom(name=geom_name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=_add_mesh(spec, part.name, part))
+    g.classname = spec.find_default("bone")
+    if part.fixed:
+        g.pos = part.pose[:3, 3].tolist()
+        g.quat = _quat(part.pose[:3, :3])
+    index.bodies[part.name] = "world" if part.fixed else part.name
+    return body
+
+
+def _add_jaw_joints(spec: mujoco.MjSpec, jaw: mujoco.MjsBody, template: Template, index: ModelIndex) -> None:
+    part = template.rigid["jaw"]
+    joint = template.jaw_joint
+    R = part.pose[:3, :3]
+    condyles = np.array([g.point for g in joint.guides])
+    centre = condyles.mean(axis=0)
+    names = ["jaw_protrusion", "jaw_depression", "jaw_hinge"]
+    sx = jaw.add_joint(name=names[0], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(R.T @ [1.0, 0, 0]).tolist(),
+                       pos=centre.tolist(), range=list(JAW_TRAVEL_RANGE), damping=part.damping[0])
+    jaw.add_joint(name=names[1], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(R.T @ [0, 0, 1.0]).tolist(),
+                  pos=centre.tolist(), damping=part.damping[0])
+    jaw.add_joint(name=names[2], type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0], pos=centre.tolist(),
+                  range=list(JAW_HINGE_RANGE), damping=part.damping[1])
+    del sx
+    a1, a2, a3 = joint.guides[0].coefficients
+    eq = spec.add_equality(name="tmj_guide", type=mujoco.mjtEq.mjEQ_JOINT, name1=names[1], name2=names[0])
+    eq.data[:5] = [0.0, -a1, a2, -a3, 0.0]
+    eq.solref = [0.005, 1.0]
+    for plane in joint.planes:
+        if not plane.enabled or "BITE" not in plane.name:
+            continue
+        s = jaw.add_geom(name=f"{plane.name.lower()}_point", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                         size=[BITE_SPHERE_RADIUS, 0, 0], pos=plane.point.tolist(),
+                         contype=CONTACT_STOP, conaffinity=0, mass=0)
+        s.classname = spec.find_default("stop")
+        n = plane.normal / np.linalg.norm(plane.normal)
+        z = n
+        x = np.cross([0.0, 1.0, 0.0], z)
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        p = spec.worldbody.add_geom(name=f"{plane.name.lower()}_plane", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                                    size=[0.01, 0.01, 0.001], pos=(plane.origin - BITE_SPHERE_RADIUS * n).tolist(),
+                                    quat=_quat(np.column_stack([x, y, z])), contype=0, conaffinity=CONTACT_STOP)
+        p.classname = spec.find_default("stop")
+    index.joints["jaw"] = names
+    index.tmj = {
+        "guides": [{"name": g.name, "point_local": g.point.tolist(), "origin": g.origin.tolist(),
+                    "coefficients": list(g.coefficients), "s_max": g.s_max} for g in joint.guides],
+        "realisation": "symmetric: slides x,z + hinge y at the bicondylar midpoint; joint equality z = f(-x)",
+        "equality": "tmj_guide",
+    }
+
+
+def _add_hyoid_joints(hyoid: mujoco.MjsBody, template: Template, index: ModelIndex) -> None:
+    part = template.rigid["hyoid"]
+    spring = template.springs.get("hyoid_maxilla")
+    k = spring.stiffness if spring else 0.0
+    kr = spring.rot_stiffness if spring else 0.0
+    R = part.pose[:3, :3]
+    names = []
+    for ax, label in zip(np.eye(3), "xyz"):
+        names.append(f"hyoid_{label}")
+        hyoid.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(R.T @ ax).tolist(),
+                        stiffness=k, damping=part.damping[0])
+    names.append("hyoid_rotation")
+    hyoid.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_BALL, pos=part.com.tolist(),
+                    stiffness=kr, damping=part.damping[1])
+    index.joints["hyoid"] = names
+
+
+def _lumped_masses(nodes: np.ndarray, tets: np.ndarray, density: float) -> np.ndarray:
+    a, b, c, d = (nodes[tets[:, i]] for i in range(4))
+    vol = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0
+    m = np.zeros(len(nodes))
+    np.add.at(m, tets.ravel(), np.repeat(density * vol / 4.0, 4))
+    return m
+
+
+def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts: WriterOptions,
+                   index: ModelIndex) -> dict[int, tuple[str, np.ndarray]]:
+    """Add one soft part as a flex; returns node -> (body name, body-local position) for every node."""
+    split = split_to_tets(part.nodes, part.cells)
+    if split.n_nonpositive:
+        raise InputError(f"soft part '{part.name}': {split.n_nonpositive} tets of the simulation split are not positive")
+    tets = split.tets
+    nodes = split.all_nodes(part.nodes)  # Steiner points, if any, follow the input nodes
+    masses = _lumped_masses(nodes, tets, part.material.density)
+    owner: dict[int, tuple[str, np.ndarray]] = {}
+    for att in template.attachments.values():
+        if att.part != part.name:
+            continue
+        if att.kind == "rigid":
+            body = template.rigid[att.target]
+            name = "world" if body.fixed else att.target
+            local = att.local if not body.fixed else (body.pose[:3, :3] @ att.local.T).T + body.pose[:3, 3]
+            for n, p in zip(att.nodes, local):
+                owner[int(n)] = (name, np.asarray(p))
+        elif att.kind == "fixed":
+            for n in att.nodes:
+                owner[int(n)] = ("world", part.nodes[int(n)].copy())
+    verts = np.unique(tets)
+    vmap = {int(n): i for i, n in enumerate(verts)}
+    vertbody, vert = [], []
+    for n in verts:
+        n = int(n)
+        if n not in owner:
+            name = VERTEX_BODY.format(part=part.name, node=n)
+            b = spec.worldbody.add_body(name=name, pos=nodes[n].tolist())
+            b.explicitinertial = True
+            b.mass = max(float(masses[n]), 1e-7)
+            b.ipos = [0.0, 0.0, 0.0]
+            b.inertia = [b.mass * 1e-6] * 3
+            for ax, label in zip(np.eye(3), "xyz"):
+                b.add_joint(name=f"{name}_{label}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax.tolist())
+            b.add_site(name=VERTEX_SITE.format(part=part.name, node=n))
+            owner[n] = (name, np.zeros(3))
+        vertbody.append(owner[n][0])
+        vert.extend(owner[n][1].tolist())
+    el = flex_elasticity(part.material)
+    flex = spec.add_flex(name=part.name, dim=3, radius=opts.vertex_radius, vertbody=vertbody, vert=vert,
+                         elem=np.vectorize(vmap.get)(tets).ravel().tolist(), young=el.young,
+                         poisson=el.poisson, damping=el.damping, contype=0, conaffinity=0)
+    flex.rgba = [0.85, 0.45, 0.45, 1.0]
+    flex.elastic3d = opts.elastic3d
+    index.flexes[part.name] = {
+        "flex": part.name,
+        "n_tets": int(len(tets)),
+        "vertex_nodes": verts.tolist(),
+        "vertex_bodies": vertbody,
+        "node_sites": {str(n): VERTEX_SITE.format(part=part.name, node=n) for n in verts if owner[int(n)][0].startswith(part.name + "_v")},
+        "young": el.young, "poisson": el.poisson, "damping": el.damping,
+        "elastic3d": opts.elastic3d,
+        "split": split.summary() if hasattr(split, "summary") else {},
+    }
+    if part.material.rayleigh_alpha:
+        index.mass_damping[part.name] = part.material.rayleigh_alpha
+    return owner
+
+
+def _site_for(spec: mujoco.MjSpec, anchor, template: Template, owners: dict, cache: dict) -> str:
+    """A site at an anchor (created once per anchor)."""
+    if isinstance(anchor, NodePoint):
+        key = ("node", anchor.part, anchor.node)
+        if key in cache:
+            return cache[key]
+        body, local = owners[anchor.part].get(anchor.node, (None, None))
+        if body is None:  # a node outside the flex (e.g. a styloid point): where the template fixes it
+            body, local = "world", template.soft[anchor.part].nodes[anchor.node]
+        if body.startswith(f"{anchor.part}_v"):
+            name = VERTEX_SITE.format(part=anchor.part, node=anchor.node)
+        else:
+            name = f"{anchor.part}_n{anchor.node}_on_{body}"
+            parent = spec.worldbody if body == "world" else spec.body(body)
+            parent.add_site(name=name, pos=np.asarray(local).tolist())
+        cache[key] = name
+        return name
+    if isinstance(anchor, BodyPoint):
+        key = ("body", anchor.part, tuple(np.round(anchor.local, 9)))
+        if key in cache:
+            return cache[key]
+        part = template.rigid[anchor.part]
+        name = f"{anchor.part}_p{len(cache)}"
+        if part.fixed:
+            pos = part.pose[:3, :3] @ anchor.local + part.pose[:3, 3]
+            spec.worldbody.add_site(name=name, pos=pos.tolist())
+        else:
+            spec.body(anchor.part).add_site(name=name, pos=np.asarray(anchor.local).tolist())
+        cache[key] = name
+        return name
+    if isinstance(anchor, WorldPoint):
+        key = ("world", tuple(np.round(anchor.position, 9)))
+        if key not in cache:
+            cache[key] = f"world_p{len(cache)}"
+            spec.worldbody.add_site(name=cache[key], pos=np.asarray(anchor.position).tolist())
+        return cache[key]
+    if isinstance(anchor, EmbeddedPoint):
+        raise InputError("embedded muscle points are not supported by the MJCF writer yet")
+    raise TypeError(f"unknown anchor {anchor!r}")
+
+
+def _add_muscles(spec: mujoco.MjSpec, template: Template, owners: dict, opts: WriterOptions,
+                 index: ModelIndex) -> None:
+    cache: dict = {}
+    present = {*template.rigid, *owners}
+    for name, m in template.muscles.items():
+        if not m.enabled and not opts.include_disabled_muscles:
+            continue
+        parts = {a.part for f in m.fascicles for a in f if not isinstance(a, WorldPoint)}
+        if not parts <= present:
+            continue
+        actuators, tendons = [], []
+        if m.law is not None:
+            sites = [_site_for(spec, a, template, owners, cache) for a in m.fascicles[0]]
+            h = mj_muscles.add_peck_muscle(spec, name, sites, m.fmax, m.law)
+            actuators.append(h.actuator)
+            tendons.append(h.tendon)
+        else:
+            k = 0
+            for f, fmax in zip(m.fascicles, m.segment_fmax):
+                for j in range(len(f) - 1):
+                    s0 = _site_for(spec, f[j], template, owners, cache)
+                    s1 = _site_for(spec, f[j + 1], template, owners, cache)
+                    h = mj_muscles.add_constant_force_fibre(spec, f"{name}/{k:03d}", [s0, s1], float(fmax[j]))
+                    actuators.append(h.actuator)
+                    tendons.append(h.tendon)
+                    k += 1
+        index.muscles[name] = {"structure": m.structure, "side": m.side, "actuators": actuators,
+                               "tendons": tendons, "fmax": m.fmax,
+                               "law": "peck" if m.law is not None else "constant"}
+
+
+def resolve_exciters(template: Template, index: ModelIndex) -> None:
+    """Each exciter group -> {actuator name: gain}, through nested groups and muscles."""
+
+    def expand(target: str, gain: float, seen: tuple[str, ...]) -> dict[str, float]:
+        if target in index.muscles:
+            return {a: gain for a in index.muscles[target]["actuators"]}
+        group = template.exciters.get(target)
+        if group is None or target in seen:
+            return {}
+        out: dict[str, float] = {}
+        for t, g in zip(group.targets, group.gains):
+            for a, v in expand(t, gain * g, seen + (target,)).items():
+                out[a] = out.get(a, 0.0) + v
+        return out
+
+    for name in template.exciters:
+        acts = expand(name, 1.0, ())
+        if acts:
+            index.exciters[name] = acts
+
+
+def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[mujoco.MjSpec, ModelIndex]:
+    """Build the MjSpec of a template. Mesh assets are referenced as ``<part>.obj`` files."""
+    opts = opts or WriterOptions()
+    spec = mujoco.MjSpec.from_file(str(BASE_SCENE))
+    spec.compiler.degree = False
+    spec.modelname = f"frankmj_{template.name}"
+    spec.option.timestep = opts.timestep
+    spec.option.gravity = np.asarray(template.gravity, float).tolist()
+    index = ModelIndex()
+    bodies = {}
+    for part in template.rigid.values():
+        bodies[part.name] = _rigid_body(spec, part, index)
+    if "jaw" in bodies and template.jaw_joint is not None:
+        _add_jaw_joints(spec, bodies["jaw"], template, index)
+    if "hyoid" in bodies:
+        _add_hyoid_joints(bodies["hyoid"], template, index)
+    soft = opts.soft_parts if opts.soft_parts is not None else tuple(template.soft)
+    owners = {}
+    for name in soft:
+        if name not in template.soft:
+            raise InputError(f"soft part '{name}' is not in template '{template.name}'")
+        owners[name] = _add_soft_part(spec, template, template.soft[name], opts, index)
+    _add_muscles(spec, template, owners, opts, index)
+    resolve_exciters(template, index)
+    for set_name, ms in template.markers.items():
+        if set_name == "muscle_points":
+            continue
+        for mname, anchor in ms.markers.items():
+            if isinstance(anchor, BodyPoint) and anchor.part in template.rigid:
+                part = template.rigid[anchor.part]
+                site = f"marker_{mname}"
+                parent = spec.worldbody if part.fixed else spec.body(anchor.part)
+                pos = anchor.local if not part.fixed else part.pose[:3, :3] @ anchor.local + part.pose[:3, 3]
+                parent.add_site(name=site, pos=np.asarray(pos).tolist(), rgba=[1, 0.8, 0, 1], group=2)
+                index.markers[mname] = site
+    index.notes += template.notes
+    return spec, index

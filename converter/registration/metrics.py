@@ -1,0 +1,93 @@
+"""Registration error and mesh-quality measures reported by the experiments.
+
+Volumetric quality comes from :func:`converter.quality.mesh_quality` when that module is present
+(it is being written concurrently), else from the API-compatible
+:mod:`converter.registration.element_quality`. Triangle quality is the mean ratio
+``4 sqrt(3) A / (l1^2 + l2^2 + l3^2)`` (1 for equilateral, 0 for degenerate).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from converter.registration.elements import FloatArray, IntArray
+from converter.registration.proximity import TriangleMeshIndex
+
+try:  # the project-wide quality module, once it exists
+    from converter.quality import mesh_quality
+except ImportError:  # pragma: no cover - depends on concurrent work
+    from converter.registration.element_quality import mesh_quality
+
+
+def triangle_mean_ratio(vertices: FloatArray, faces: IntArray) -> FloatArray:
+    """Mean ratio per triangle (F,); 0 for degenerate triangles."""
+    p = vertices[faces]
+    a = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    l2 = sum(np.sum((p[:, (k + 1) % 3] - p[:, k]) ** 2, axis=1) for k in range(3))
+    return np.where(l2 > 0, 4.0 * np.sqrt(3.0) * a / np.maximum(l2, 1e-300), 0.0)
+
+
+def triangle_flips(rest: FloatArray, deformed: FloatArray, faces: IntArray) -> int:
+    """Triangles whose normal turned by more than 90 degrees relative to a best-fit rotation of the
+    whole surface - a crude fold indicator for surface components."""
+    def normals(v: FloatArray) -> FloatArray:
+        n = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+    from converter.registration.rigid import fit_similarity
+
+    rot = fit_similarity(rest, deformed).rotation
+    return int(np.sum(np.einsum("fi,fi->f", normals(rest) @ rot.T, normals(deformed)) < 0))
+
+
+@dataclass(frozen=True)
+class QualitySummary:
+    """Quality of one component: mean ratio statistics, Jacobian ratio and inverted elements
+    (volumes; ``None`` for surfaces)."""
+
+    eta_mean: float
+    eta_min: float
+    n_eta_lt_0_1: int
+    jr_min: float | None
+    inverted: int | None
+
+    def as_dict(self) -> dict[str, float | int | None]:
+        return asdict(self)
+
+
+def volume_quality(nodes: FloatArray, cells: dict[str, IntArray]) -> QualitySummary:
+    rep = mesh_quality(nodes, cells)
+    return QualitySummary(float(rep.eta_mean), float(rep.eta_min), int(rep.n_eta_lt_0_1), float(rep.jr_min), int(rep.n_inverted))
+
+
+def element_etas(nodes: FloatArray, triangles: IntArray | None, cells: dict[str, IntArray] | None) -> FloatArray:
+    """Per-element mean ratios of a surface or volumetric component."""
+    if cells is not None:
+        return np.asarray(mesh_quality(nodes, cells).eta, dtype=float)
+    assert triangles is not None
+    return triangle_mean_ratio(nodes, triangles)
+
+
+@dataclass(frozen=True)
+class SurfaceDistance:
+    """Distances (mm) from registered surface vertices to the target (``mean``, ``std``, ``max``) and
+    from target vertices back to the registered surface (``back_mean``, ``back_max``)."""
+
+    mean: float
+    std: float
+    max: float
+    back_mean: float
+    back_max: float
+
+
+def surface_distance(vertices: FloatArray, faces: IntArray, target: TriangleMeshIndex, back_samples: int = 5000) -> SurfaceDistance:
+    """Surface distance (reported in mm) between a registered surface and its target (both in m)."""
+    used = np.unique(faces)
+    d = target.query(vertices[used]).distance * 1e3
+    tv = target.vertices
+    if len(tv) > back_samples:
+        tv = tv[np.random.default_rng(0).choice(len(tv), back_samples, replace=False)]
+    back = TriangleMeshIndex(vertices, faces, k=4).query(tv).distance * 1e3
+    return SurfaceDistance(float(d.mean()), float(d.std()), float(d.max()), float(back.mean()), float(back.max()))

@@ -1,0 +1,355 @@
+"""Step 2, deformation transfer by Structure-Preserving Free-Form Deformation (thesis §3.1.4).
+
+All source components are embedded in one B-spline lattice (:mod:`lattice`) whose control points
+``p`` are the unknowns: a component's nodes move as ``x'_M = B_M p`` (eq. 3.17). The energy is
+
+    E_DF = E_corr' + w_reg (E_smooth + sum_M w_M E_shape(M)) [+ w_q E_quality]   (3.2, 3.18, 3.19, 3.20)
+
+* ``E_corr'`` - fixed-target anisotropic pairs from step 1 (eq. 3.5);
+* ``E_smooth`` - ``int ||grad d||^2 dV`` of the lattice displacement *of the current level*, divided
+  by the lattice volume (eq. 3.18);
+* ``E_shape(M)`` - the ASAP energy of component M measured against its *template* rest shape,
+  through the FFD (eq. 3.19), with ``w_M`` = 1.0 for components with target geometry, 3.0 otherwise;
+* ``E_quality`` - optional element-quality control of volumetric components (§3.2.4).
+
+Optimisation: local/global alternation. Each iteration updates the ASAP similarities (and ideal
+elements) at ``x'_M = B_M p``, then decreases the quadratic in ``p`` by preconditioned conjugate
+gradients; the preconditioner is the global Hessian factorised once per level (SuperLU), so an
+iteration costs back-substitutions and sparse products only. Every control point displacement is
+then bounded (ball of :func:`lattice.injective_radius` for the linear lattice; per-component box
+for the cubic baseline) - clamped points are held and the others re-solved once.
+
+Coarse-to-fine (composite FFD): a level ends when E_DF decreases by less than ``stall_tol``
+(relative) per iteration or after ``level_iterations``; the next level fits a new lattice with half
+the spacing to the *deformed* components (principal axes of their current nodes). E_smooth is reset
+(new rest lattice) while E_shape keeps its template reference, so shape energy accumulates over
+levels. Each level's map is injective under the bound, hence so is their composition.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from converter.errors import InputError
+from converter.registration.asap import AsapModel, asap_for
+from converter.registration.correspondence import Pairs
+from converter.registration.elements import FloatArray
+from converter.registration.lattice import (
+    CUBIC_SAFE_RATIO,
+    TRILINEAR_SAFE_RATIO,
+    Lattice,
+    clamp_ball,
+    clamp_box,
+    fit_lattice,
+    injective_radius,
+)
+from converter.registration.meshes import Component
+from converter.registration.quality_control import QualityControl, QualityControlConfig
+from converter.registration.rigid import principal_frame
+from converter.registration.timing import ProgressFn, Timings, no_progress
+
+Monitor = Callable[[dict[str, FloatArray]], dict[str, float]]
+"""Called with the current node positions of every component after each iteration; returns
+metrics recorded in the history (and seen by the stop criterion)."""
+
+StopFn = Callable[[dict[str, float]], bool]
+
+
+@dataclass(frozen=True)
+class FfdConfig:
+    """Settings of the FFD deformation transfer. Defaults are the SPFFD of the thesis.
+
+    ``initial_cells`` cells along the largest principal extent at level 0 (then halving spacing);
+    ``bound`` "ball" (Euclidean, linear lattices) or "box" (per component, cubic lattices) with
+    ``bound_ratio`` of the spacing; ``shape`` false drops E_shape (the diffeomorphic baseline).
+    """
+
+    degree: int = 1
+    w_reg: float = 0.05
+    shape: bool = True
+    bound: str = "ball"
+    bound_ratio: float = TRILINEAR_SAFE_RATIO
+    initial_cells: int = 2
+    max_levels: int = 5
+    max_iterations: int = 300
+    level_iterations: int = 80
+    min_level_iterations: int = 3
+    stall_tol: float = 2e-3
+    margin: float = 0.05
+    pcg_iterations: int = 8
+    quality: QualityControlConfig | None = None
+    run_all_iterations: bool = False
+
+    def __post_init__(self) -> None:
+        if self.bound not in ("ball", "box"):
+            raise InputError(f"bound must be 'ball' or 'box', got {self.bound!r}")
+
+
+def diffeomorphic_config(**overrides: object) -> FfdConfig:
+    """Cubic B-spline composite FFD without shape energy, Choi-Lee box bound (Rueckert et al. 2006)."""
+    base = dict(degree=3, shape=False, bound="box", bound_ratio=CUBIC_SAFE_RATIO, quality=None)
+    base.update(overrides)
+    return FfdConfig(**base)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class LevelInfo:
+    """One lattice level: ``spacing`` m, ``cells``, ``iterations`` run, the largest control-point
+    displacement as a fraction of the spacing, and the minimum relative Jacobian determinant of
+    the level's lattice map sampled at 27 points per cell (> 0: no cell inverted)."""
+
+    level: int
+    spacing: float
+    cells: tuple[int, int, int]
+    iterations: int
+    max_displacement_ratio: float
+    min_jacobian: float
+
+
+@dataclass
+class FfdResult:
+    """Deformed nodes per component (m), per-iteration history, levels and timings."""
+
+    positions: dict[str, FloatArray]
+    history: list[dict[str, float]]
+    levels: list[LevelInfo]
+    timings: Timings
+    stopped: bool = False
+
+
+@dataclass
+class _Embedded:
+    component: Component
+    basis: sp.csr_matrix
+    basis3: sp.csr_matrix
+    asap: AsapModel | None
+    quality: QualityControl | None
+
+
+def pcg(
+    apply_a: Callable[[FloatArray], FloatArray],
+    b: FloatArray,
+    x0: FloatArray,
+    precond: Callable[[FloatArray], FloatArray],
+    iterations: int,
+    free: np.ndarray | None = None,
+    rtol: float = 1e-8,
+) -> FloatArray:
+    """Preconditioned conjugate gradients for SPD ``A x = b`` (flat vectors); DOFs outside ``free`` stay."""
+    x = x0.copy()
+    mask = np.ones_like(b, dtype=bool) if free is None else free
+    r = np.where(mask, b - apply_a(x), 0.0)
+    bnorm = max(float(np.linalg.norm(np.where(mask, b, 0.0))), 1e-300)
+    z = np.where(mask, precond(r), 0.0)
+    d = z.copy()
+    rz = float(r @ z)
+    for _ in range(iterations):
+        if np.linalg.norm(r) <= rtol * bnorm or rz <= 0:
+            break
+        ad = np.where(mask, apply_a(d), 0.0)
+        dad = float(d @ ad)
+        if dad <= 0:
+            break
+        alpha = rz / dad
+        x += alpha * d
+        r -= alpha * ad
+        z = np.where(mask, precond(r), 0.0)
+        rz_new = float(r @ z)
+        d = z + (rz_new / rz) * d
+        rz = rz_new
+    return x
+
+
+class _LevelProblem:
+    """The quadratic of one iteration on one level (control points ``p`` flat, 3 n_control)."""
+
+    def __init__(self, embedded: list[_Embedded], pairs: Pairs, lattice: Lattice, cfg: FfdConfig) -> None:
+        self.embedded = embedded
+        self.pairs = pairs
+        self.lattice = lattice
+        self.cfg = cfg
+        self.p0 = lattice.control_points.copy()
+        self.smooth = lattice.smoothness() / lattice.volume
+        self.n = lattice.n_control
+
+    def energy(self, p: FloatArray) -> float:
+        return sum(self.energy_terms(p).values())
+
+    def energy_terms(self, p: FloatArray) -> dict[str, float]:
+        p = p.reshape(-1, 3)
+        d = p - self.p0
+        w = self.cfg.w_reg
+        terms = {"e_corr": self.pairs.energy(p), "e_smooth": w * float(np.einsum("ci,ci->", d, self.smooth @ d)), "e_shape": 0.0, "e_quality": 0.0}
+        for em in self.embedded:
+            x = em.basis @ p
+            if em.asap is not None:
+                terms["e_shape"] += w * em.component.weight * em.asap.energy(x)
+            if em.quality is not None:
+                terms["e_quality"] += em.quality.config.weight * em.quality.energy(x)
+        return terms
+
+    def apply(self, v: FloatArray) -> FloatArray:
+        v = v.reshape(-1, 3)
+        w = self.cfg.w_reg
+        out = self.pairs.hessian_apply(v) + w * (self.smooth @ v)
+        for em in self.embedded:
+            xv = em.basis @ v
+            acc = np.zeros_like(xv)
+            if em.asap is not None:
+                acc += w * em.component.weight * em.asap.hessian_apply(xv)
+            if em.quality is not None:
+                acc += em.quality.config.weight * em.quality.hessian_apply(xv)
+            out += em.basis.T @ acc
+        return out.ravel()
+
+    def rhs(self) -> FloatArray:
+        w = self.cfg.w_reg
+        out = self.pairs.rhs() + w * (self.smooth @ self.p0)
+        for em in self.embedded:
+            acc = np.zeros((em.basis.shape[0], 3))
+            if em.asap is not None:
+                acc += w * em.component.weight * em.asap.rhs()
+            if em.quality is not None:
+                acc += em.quality.config.weight * em.quality.rhs()
+            out += em.basis.T @ acc
+        return out.ravel()
+
+    def hessian_matrix(self) -> sp.csc_matrix:
+        w = self.cfg.w_reg
+        w3 = sp.csr_matrix(self.pairs.expanded_matrix())
+        a = w3.T @ self.pairs._blocks() @ w3 + w * sp.kron(self.smooth, sp.identity(3))
+        for em in self.embedded:
+            if em.asap is not None:
+                a = a + (w * em.component.weight) * (em.basis3.T @ em.asap.hessian_matrix() @ em.basis3)
+            if em.quality is not None:
+                dq = sp.diags(np.repeat(em.quality.diagonal(), 3))
+                a = a + em.quality.config.weight * (em.basis3.T @ dq @ em.basis3)
+        a = sp.csc_matrix(a)
+        shift = 1e-9 * float(np.abs(a.diagonal()).mean() or 1.0)
+        return a + shift * sp.identity(a.shape[0], format="csc")
+
+
+def _clamp(p: FloatArray, problem: _LevelProblem, radius: float, cfg: FfdConfig) -> tuple[FloatArray, np.ndarray]:
+    d = p.reshape(-1, 3) - problem.p0
+    if cfg.bound == "ball":
+        d, over = clamp_ball(d, radius)
+    else:
+        d, over = clamp_box(d, problem.lattice, cfg.bound_ratio)
+    return (problem.p0 + d).ravel(), over
+
+
+def _level_spacing(points: FloatArray, cfg: FfdConfig, level: int) -> float:
+    """Cubic-cell spacing (m) of ``level``: the largest principal extent over ``initial_cells * 2^level``."""
+    c, axes = principal_frame(points)
+    extent = float(np.ptp((points - c) @ axes, axis=0).max())
+    return extent * (1 + 2 * cfg.margin) / (cfg.initial_cells * 2**level)
+
+
+def transfer(
+    components: list[Component],
+    pairs: dict[str, Pairs],
+    config: FfdConfig | None = None,
+    monitor: Monitor | None = None,
+    stop: StopFn | None = None,
+    progress: ProgressFn = no_progress,
+    start: dict[str, FloatArray] | None = None,
+) -> FfdResult:
+    """Deform all ``components`` by (SP)FFD so that the pairs are met.
+
+    ``pairs[name]`` are fixed-target pairs over that component's nodes (E_corr'). ``start`` gives
+    initial node positions (default: the components' nodes, which are also the ASAP rest shapes).
+    The run ends after ``max_iterations``, when ``stop(metrics)`` is true, or when the finest level
+    stalls (unless ``run_all_iterations``, which keeps iterating on the finest level).
+    """
+    cfg = config or FfdConfig()
+    timings = Timings()
+    pos = {c.name: np.array(start[c.name] if start and c.name in start else c.nodes, dtype=float) for c in components}
+    shape_models: dict[str, AsapModel | None] = {}
+    quality_models: dict[str, QualityControl | None] = {}
+    for c in components:
+        with timings.measure("ffd.setup", -1, c.name):
+            shape_models[c.name] = asap_for(c.nodes, c.triangles, c.cells) if cfg.shape else None
+            quality_models[c.name] = (
+                QualityControl(c.cells, cfg.quality, n_nodes=len(c.nodes)) if cfg.quality is not None and c.is_volumetric and c.cells else None
+            )
+    history: list[dict[str, float]] = []
+    levels: list[LevelInfo] = []
+    iteration = 0
+    stopped = False
+    for level in range(cfg.max_levels):
+        finest = level == cfg.max_levels - 1
+        allx = np.concatenate([pos[c.name] for c in components])
+        with timings.measure("ffd.lattice", level, "all"):
+            lattice = fit_lattice(allx, _level_spacing(allx, cfg, level), cfg.degree, cfg.margin)
+            embedded = []
+            for c in components:
+                b = lattice.basis(pos[c.name])
+                embedded.append(_Embedded(c, b, sp.kron(b, sp.identity(3), format="csr"), shape_models[c.name], quality_models[c.name]))
+            level_pairs = Pairs.concat([pairs[e.component.name].compose(e.basis) for e in embedded if e.component.name in pairs])
+            problem = _LevelProblem(embedded, level_pairs, lattice, cfg)
+            radius = injective_radius(lattice, cfg.bound_ratio)
+        p = problem.p0.ravel().copy()
+        _local_steps(embedded, p, timings, level)
+        with timings.measure("ffd.factorise", level, "all"):
+            lu = splu(problem.hessian_matrix())
+        prev_e: float | None = None
+        it_level = 0
+        while iteration < cfg.max_iterations:
+            if it_level > 0:
+                _local_steps(embedded, p, timings, level)
+            with timings.measure("ffd.global", level, "all"):
+                b = problem.rhs()
+                p = pcg(problem.apply, b, p, lu.solve, cfg.pcg_iterations)
+                p, over = _clamp(p, problem, radius, cfg)
+                if over.any():
+                    free = np.repeat(~over, 3)
+                    p = pcg(problem.apply, b, p, lu.solve, cfg.pcg_iterations, free=free)
+                    p, _ = _clamp(p, problem, radius, cfg)
+            with timings.measure("ffd.energy", level, "all"):
+                terms = problem.energy_terms(p)
+            e = sum(terms.values())
+            iteration += 1
+            it_level += 1
+            record: dict[str, float] = {"iteration": iteration, "level": level, "e_df": e, **terms}
+            if monitor is not None:
+                with timings.measure("ffd.monitor", level, "all"):
+                    record.update(monitor({em.component.name: em.basis @ p.reshape(-1, 3) for em in embedded}))
+            history.append(record)
+            progress("deformation transfer", iteration, cfg.max_iterations)
+            if stop is not None and stop(record):
+                stopped = True
+                break
+            stalled = prev_e is not None and (prev_e - e) <= cfg.stall_tol * abs(prev_e)
+            prev_e = e
+            if it_level >= cfg.level_iterations or (stalled and it_level >= cfg.min_level_iterations):
+                if not (finest and cfg.run_all_iterations):
+                    break
+        pmat = p.reshape(-1, 3)
+        for em in embedded:
+            pos[em.component.name] = em.basis @ pmat
+        with timings.measure("ffd.verify", level, "all"):
+            dets = lattice.jacobian_dets(pmat, samples=3)
+        disp = np.linalg.norm(pmat - problem.p0, axis=1).max() / float(lattice.spacing.min())
+        levels.append(LevelInfo(level, float(lattice.spacing[0]), tuple(int(c) for c in lattice.cells), it_level, float(disp), float(dets.min())))  # type: ignore[arg-type]
+        if stopped or iteration >= cfg.max_iterations:
+            break
+    return FfdResult(pos, history, levels, timings, stopped)
+
+
+def _local_steps(embedded: list[_Embedded], p: FloatArray, timings: Timings, level: int) -> None:
+    pm = p.reshape(-1, 3)
+    for em in embedded:
+        if em.asap is None and em.quality is None:
+            continue
+        x = em.basis @ pm
+        if em.asap is not None:
+            with timings.measure("ffd.local", level, em.component.name):
+                em.asap.local_step(x)
+        if em.quality is not None:
+            with timings.measure("ffd.quality", level, em.component.name):
+                em.quality.local_step(x)

@@ -1,0 +1,1 @@
+"""Simulation of exported models: scenario files, forward runs, rendering."""

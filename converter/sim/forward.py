@@ -1,0 +1,195 @@
+"""Forward simulation of an exported model under an activation program.
+
+The runner adds what MJCF cannot hold: mass-proportional Rayleigh damping of flex vertices
+(``mass_damping`` in model.json, 1/s), applied each step as ``qfrc_applied = -alpha m v`` on the
+vertex slide joints (MuJoCo forbids joint damping on flex vertex bodies). Everything else is the
+model as written.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from converter.sim.scenario import ActivationProgram
+
+
+@dataclass
+class ModelHandle:
+    """A compiled model with its ``model.json`` index and name lookups."""
+
+    model: mujoco.MjModel
+    index: dict
+    actuator_id: dict[str, int] = field(init=False)
+    site_id: dict[str, int] = field(init=False)
+
+    def __post_init__(self) -> None:
+        m = self.model
+        self.actuator_id = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i): i for i in range(m.nu)}
+        self.site_id = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, i): i for i in range(m.nsite)}
+
+    def flex_id(self, name: str) -> int:
+        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_FLEX, name)
+
+
+@dataclass
+class MassDamping:
+    """-alpha m v on the slide dofs of flex vertex bodies."""
+
+    dofs: np.ndarray
+    coeff: np.ndarray  # alpha * mass per dof
+
+    @classmethod
+    def from_handle(cls, h: ModelHandle) -> "MassDamping":
+        m = h.model
+        dofs, coeff = [], []
+        for part, alpha in h.index.get("mass_damping", {}).items():
+            prefix = f"{part}_v"
+            for j in range(m.njnt):
+                body = m.jnt_bodyid[j]
+                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body) or ""
+                if name.startswith(prefix):
+                    dofs.append(m.jnt_dofadr[j])
+                    coeff.append(alpha * m.body_mass[body])
+        return cls(np.array(dofs, dtype=int), np.array(coeff))
+
+    def apply(self, d: mujoco.MjData) -> None:
+        if len(self.dofs):
+            d.qfrc_applied[self.dofs] = -self.coeff * d.qvel[self.dofs]
+
+
+@dataclass
+class Trajectory:
+    """Recorded run (SI). Arrays are indexed [frame, ...]."""
+
+    time: np.ndarray
+    qpos: np.ndarray
+    ctrl: np.ndarray
+    actuator_force: np.ndarray
+    ten_length: np.ndarray
+    site_xpos: np.ndarray
+    flexvert_xpos: np.ndarray
+    site_names: list[str]
+    wall_s: float
+    warnings: dict[str, int]
+
+    def save(self, path) -> None:
+        np.savez_compressed(path, time=self.time, qpos=self.qpos, ctrl=self.ctrl, activations=self.ctrl,
+                            muscle_force=self.actuator_force, muscle_length=self.ten_length,
+                            marker_positions=self.site_xpos, node_positions=self.flexvert_xpos,
+                            site_names=np.array(self.site_names))
+
+
+def flex_elements(m: mujoco.MjModel, f: int) -> np.ndarray:
+    """(T,4) global flex-vertex indices of the tets of flex ``f``."""
+    adr, num, dim = m.flex_elemadr[f], m.flex_elemnum[f], m.flex_dim[f]
+    data = m.flex_elem[m.flex_elemdataadr[f]: m.flex_elemdataadr[f] + num * (dim + 1)].reshape(num, dim + 1)
+    del adr
+    return data + m.flex_vertadr[f]
+
+
+def inverted_tets(m: mujoco.MjModel, xpos: np.ndarray) -> int:
+    """Number of tets with non-positive volume, over all 3D flexes, at vertex positions ``xpos``."""
+    total = 0
+    for f in range(m.nflex):
+        if m.flex_dim[f] != 3:
+            continue
+        t = flex_elements(m, f)
+        a, b, c, d = (xpos[t[:, i]] for i in range(4))
+        total += int((np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) <= 0).sum())
+    return total
+
+
+def simulate(h: ModelHandle, program: ActivationProgram, *, record_every: int = 1,
+             progress: Callable[[float], None] | None = None) -> Trajectory:
+    """Run ``program`` from the model's rest state to ``program.protocol.end``."""
+    m = h.model
+    d = mujoco.MjData(m)
+    damping = MassDamping.from_handle(h)
+    n_steps = int(round(program.protocol.end / m.opt.timestep))
+    frames: dict[str, list] = {k: [] for k in ("time", "qpos", "ctrl", "force", "len", "site", "vert")}
+
+    def record() -> None:
+        frames["time"].append(d.time)
+        frames["qpos"].append(d.qpos.copy())
+        frames["ctrl"].append(d.ctrl.copy())
+        frames["force"].append(d.actuator_force.copy())
+        frames["len"].append(d.ten_length.copy())
+        frames["site"].append(d.site_xpos.copy())
+        frames["vert"].append(d.flexvert_xpos.copy())
+
+    mujoco.mj_forward(m, d)
+    record()
+    warn0 = {w.name: int(d.warning[w.value].number) for w in mujoco.mjtWarning if w.name != "mjNWARNING"}
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        d.ctrl[:] = program.controls(d.time + m.opt.timestep)
+        damping.apply(d)
+        mujoco.mj_step(m, d)
+        if not np.isfinite(d.qpos).all():
+            break
+        if (k + 1) % record_every == 0 or k == n_steps - 1:
+            record()
+        if progress is not None:
+            progress(d.time)
+    wall = time.perf_counter() - t0
+    warns = {w.name: int(d.warning[w.value].number) - warn0.get(w.name, 0)
+             for w in mujoco.mjtWarning if w.name != "mjNWARNING"}
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, i) or f"site{i}" for i in range(m.nsite)]
+    return Trajectory(np.array(frames["time"]), np.array(frames["qpos"]), np.array(frames["ctrl"]),
+                      np.array(frames["force"]), np.array(frames["len"]), np.array(frames["site"]),
+                      np.array(frames["vert"]), names, wall, {k: v for k, v in warns.items() if v})
+
+
+def summary(h: ModelHandle, traj: Trajectory, program: ActivationProgram) -> dict:
+    """The ``frankmj simulate --json`` summary."""
+    m = h.model
+    end = traj.time[-1]
+    stable = bool(np.isfinite(traj.qpos).all() and abs(end - program.protocol.end) < 1.5 * m.opt.timestep)
+    dt = np.diff(traj.time[-2:])[0] if len(traj.time) > 1 else 1.0
+    speed = np.linalg.norm(traj.flexvert_xpos[-1] - traj.flexvert_xpos[-2], axis=1) / dt if len(traj.time) > 1 else np.zeros(1)
+    out = {
+        "stable": stable,
+        "t_end": float(end),
+        "wall_s": float(traj.wall_s),
+        "realtime_factor": float(end / traj.wall_s) if traj.wall_s > 0 else None,
+        "max_node_speed_m_s": float(speed.max()) if speed.size else 0.0,
+        "inverted_tets": inverted_tets(m, traj.flexvert_xpos[-1]) if m.nflexvert else 0,
+        "activations": program.used,
+        "dropped_absent_muscles": program.dropped,
+        "warnings": traj.warnings,
+    }
+    for key, site in (("incisor_displacement_m", "marker_lowerincisor"),
+                      ("tongue_dorsum_displacement_m", "tongue_n869")):
+        if site in h.site_id:
+            i = h.site_id[site]
+            out[key] = (traj.site_xpos[-1, i] - traj.site_xpos[0, i]).round(6).tolist()
+    tmj = h.index.get("tmj", {})
+    if tmj and "jaw" in h.index.get("joints", {}):
+        out["condyle_guide_error_max_m"] = condyle_guide_error(h, traj)
+    return out
+
+
+def condyle_guide_error(h: ModelHandle, traj: Trajectory) -> float:
+    """Largest distance (m) of either condyle point from its cubic guide over the run."""
+    m = h.model
+    d = mujoco.MjData(m)
+    jaw = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "jaw")
+    worst = 0.0
+    for q in traj.qpos:
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        R, p = d.xmat[jaw].reshape(3, 3), d.xpos[jaw]
+        for g in h.index["tmj"]["guides"]:
+            c = R @ np.asarray(g["point_local"]) + p
+            o = np.asarray(g["origin"])
+            a1, a2, a3 = g["coefficients"]
+            s = np.linspace(-0.002, g["s_max"] + 0.002, 801)
+            curve = o + np.stack([-s, np.zeros_like(s), a1 * s + a2 * s**2 + a3 * s**3], axis=1)
+            dist = np.linalg.norm((curve - c)[:, [0, 2]], axis=1).min()
+            worst = max(worst, float(dist))
+    return worst
