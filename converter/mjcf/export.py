@@ -111,7 +111,9 @@ def _write(template: Template, folder: Path, opts: WriterOptions) -> None:
     for flex in spec.flexes:
         flex.elastic3d = 0  # MJCF cannot store SNH; model.json records it (see module docstring)
     spec.meshdir = "assets"
-    (folder / "model.xml").write_text(spec.to_xml(), encoding="utf-8")
+    spec.modelfiledir = str(folder) + os.sep  # to_xml recompiles: relative mesh paths resolve from here
+    xml = spec.to_xml()
+    (folder / "model.xml").write_text(xml, encoding="utf-8")
     (folder / "scene.xml").write_text(SCENE_TEMPLATE.read_text(encoding="utf-8"), encoding="utf-8")
     meta = {"frankmj_version": __version__, "template": template.name, "nq": model.nq, "nv": model.nv,
             "nu": model.nu, "timestep": model.opt.timestep, **index.to_dict()}

@@ -62,8 +62,9 @@ Affinity in u: the actuator force is F = g(l, v) u + b with g = -Fmax FL(ln) FV(
 directly; ctrl is clamped to [0, 1]; no forcerange). All passive parts are tendon properties that do
 not see u. So the total muscle force -T = g u + b_passive(l, v) is exactly affine in u at a given
 state; :func:`actuator_force_model` returns (g, b) from the compiled model. The *next-step state*
-is affine in u under ``Euler`` (exactly) and ``implicitfast`` (to ~1e-12: only the tiny FV velocity
-derivative enters), but **not under ``discrete``**: there the ascending-limb slope u dF/dl enters
+is affine in u under ``Euler`` (exactly) and ``implicitfast`` (nearly: only the implicit damping of
+the FV slope while shortening, 2 u Fmax FL/(L0 vmax), enters; 6e-8 relative in the test model), but
+**not under ``discrete``**: there the ascending-limb slope u dF/dl enters
 the implicit metric (measured 10 % nonlinearity of qvel over u 0 -> 1 in the tiny test model; the
 descending limb is clamped out and stays affine).
 

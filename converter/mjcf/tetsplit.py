@@ -557,6 +557,38 @@ def _build_faces(els: _Elements) -> _Faces:
     return _Faces(face_id, mp, nbr, nbf, int(len(uniq)))
 
 
+def _triangle_fixed_bits(els: _Elements, faces: _Faces) -> NDArray[np.int8]:
+    """Face bits forced by triangular faces of other elements lying on a quad face, (F,) or -1.
+
+    A quad face of a hex/wedge/pyramid that coincides with two triangles of neighbouring wedges,
+    pyramids or tets must be cut along the triangles' common edge to stay conforming.
+    """
+    fixed = np.full(faces.n_faces, -1, dtype=np.int8)
+    tris: list[NDArray[np.intp]] = []
+    for kind in els.kinds:
+        tpl = template(kind)
+        if len(tpl.tris):
+            tris.append(els.conn[kind][:, tpl.tris].reshape(-1, 3))
+    if not tris:
+        return fixed
+    tri_set = {tuple(t) for t in np.sort(np.concatenate(tris), axis=1).tolist()}
+    for kind in els.kinds:
+        tpl = template(kind)
+        if not len(tpl.quads):
+            continue
+        g = els.conn[kind][:, tpl.quads]  # (n, nq, 4)
+        for r, e in enumerate(range(els.offset[kind], els.offset[kind] + len(g))):
+            for j, q in enumerate(g[r].tolist()):
+                if faces.nbr[e][j] >= 0:
+                    continue  # shared with another quad: handled by the assignment
+                d0 = tuple(sorted((q[0], q[1], q[2]))) in tri_set and tuple(sorted((q[0], q[2], q[3]))) in tri_set
+                d1 = tuple(sorted((q[1], q[2], q[3]))) in tri_set and tuple(sorted((q[1], q[3], q[0]))) in tri_set
+                if d0 or d1:
+                    d = 0 if d0 else 1
+                    fixed[faces.face_id[e][j]] = int(d == faces.minpos[e][j] % 2)
+    return fixed
+
+
 @dataclass
 class _Candidates:
     """Per-type candidate tables: evaluated on the oriented nodes of every element."""
@@ -837,6 +869,9 @@ def split_to_tets(
         fcount=np.zeros(faces.n_faces, dtype=np.intp),
         ebits=[np.zeros(0, dtype=np.int8) for _ in range(els.n)],
     )
+    forced = _triangle_fixed_bits(els, faces)
+    st.fbit[forced >= 0] = forced[forced >= 0]
+    st.fcount[forced >= 0] = 1  # a virtual owner that is never unassigned
     steiner: dict[int, tuple[NDArray[np.intp], NDArray[np.float64]]] = {}
     leastbad: set[int] = set()
     conflicts = np.zeros(els.n, dtype=np.intp)

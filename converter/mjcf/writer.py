@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation
 
 from converter.errors import InputError
 from converter.mjcf import muscles as mj_muscles
-from converter.mjcf.material import flex_elasticity
+from converter.mjcf import material as mj_material
 from converter.mjcf.tetsplit import split_to_tets
 from converter.template.model import (
     BodyPoint,
@@ -232,7 +232,7 @@ def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts
             owner[n] = (name, np.zeros(3))
         vertbody.append(owner[n][0])
         vert.extend(owner[n][1].tolist())
-    el = flex_elasticity(part.material)
+    el = mj_material.flex_elasticity(_constitutive(part), elastic3d=opts.elastic3d)
     flex = spec.add_flex(name=part.name, dim=3, radius=opts.vertex_radius, vertbody=vertbody, vert=vert,
                          elem=np.vectorize(vmap.get)(tets).ravel().tolist(), young=el.young,
                          poisson=el.poisson, damping=el.damping, contype=0, conaffinity=0)
@@ -251,6 +251,17 @@ def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts
     if part.material.rayleigh_alpha:
         index.mass_damping[part.name] = part.material.rayleigh_alpha
     return owner
+
+
+def _constitutive(part: SoftPart) -> "mj_material.Material":
+    """The template material of a soft part as the material module's constitutive law."""
+    m = part.material
+    if m.kind == "linear":
+        return mj_material.LinearElastic(part.name, young=m.young, poisson=m.poisson, density=m.density,
+                                         alpha=m.rayleigh_alpha, beta=m.rayleigh_beta)
+    return mj_material.MooneyRivlin(part.name, c10=m.c10, c20=m.c20, c01=m.c01, bulk=m.bulk_modulus,
+                                    incompressible=m.incompressible, density=m.density,
+                                    alpha=m.rayleigh_alpha, beta=m.rayleigh_beta)
 
 
 def _site_for(spec: mujoco.MjSpec, anchor, template: Template, owners: dict, cache: dict) -> str:

@@ -92,16 +92,39 @@ def flex_elements(m: mujoco.MjModel, f: int) -> np.ndarray:
     return data + m.flex_vertadr[f]
 
 
-def inverted_tets(m: mujoco.MjModel, xpos: np.ndarray) -> int:
-    """Number of tets with non-positive volume, over all 3D flexes, at vertex positions ``xpos``."""
-    total = 0
+def tet_volumes(m: mujoco.MjModel, xpos: np.ndarray) -> np.ndarray:
+    """Signed volumes (m^3) of all tets of the model's 3D flexes at vertex positions ``xpos``.
+
+    MuJoCo's compiler re-orders each tet to its own (negative) orientation convention, so compare
+    signs against the reference configuration (:func:`inverted_tets`), never against zero.
+    """
+    vols = []
     for f in range(m.nflex):
         if m.flex_dim[f] != 3:
             continue
         t = flex_elements(m, f)
         a, b, c, d = (xpos[t[:, i]] for i in range(4))
-        total += int((np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) <= 0).sum())
-    return total
+        vols.append(np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0)
+    return np.concatenate(vols) if vols else np.zeros(0)
+
+
+def reference_vertex_positions(m: mujoco.MjModel) -> np.ndarray:
+    """Flex vertex positions at ``qpos0``."""
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_flex(m, d)
+    return d.flexvert_xpos.copy()
+
+
+def inverted_tets(m: mujoco.MjModel, xpos: np.ndarray, ref: np.ndarray | None = None) -> int:
+    """Number of tets whose signed volume changed sign (or vanished) relative to ``ref`` positions."""
+    ref_sign = np.sign(tet_volumes(m, reference_vertex_positions(m) if ref is None else ref))
+    return int((np.sign(tet_volumes(m, xpos)) != ref_sign).sum())
+
+
+def _warnings(d: mujoco.MjData) -> dict[str, int]:
+    """MuJoCo's warning counters by name."""
+    return {mujoco.mjtWarning(i).name: int(d.warning[i].number) for i in range(int(mujoco.mjtWarning.mjNWARNING))}
 
 
 def simulate(h: ModelHandle, program: ActivationProgram, *, record_every: int = 1,
@@ -124,7 +147,7 @@ def simulate(h: ModelHandle, program: ActivationProgram, *, record_every: int = 
 
     mujoco.mj_forward(m, d)
     record()
-    warn0 = {w.name: int(d.warning[w.value].number) for w in mujoco.mjtWarning if w.name != "mjNWARNING"}
+    warn0 = _warnings(d)
     t0 = time.perf_counter()
     for k in range(n_steps):
         d.ctrl[:] = program.controls(d.time + m.opt.timestep)
@@ -137,8 +160,7 @@ def simulate(h: ModelHandle, program: ActivationProgram, *, record_every: int = 
         if progress is not None:
             progress(d.time)
     wall = time.perf_counter() - t0
-    warns = {w.name: int(d.warning[w.value].number) - warn0.get(w.name, 0)
-             for w in mujoco.mjtWarning if w.name != "mjNWARNING"}
+    warns = {k: v - warn0.get(k, 0) for k, v in _warnings(d).items()}
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, i) or f"site{i}" for i in range(m.nsite)]
     return Trajectory(np.array(frames["time"]), np.array(frames["qpos"]), np.array(frames["ctrl"]),
                       np.array(frames["force"]), np.array(frames["len"]), np.array(frames["site"]),

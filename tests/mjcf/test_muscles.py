@@ -114,7 +114,7 @@ def test_passive_linear_option_keeps_rising_beyond_lmax():
     law = LARYNX
     spec = _spec()
     h = mm.add_peck_muscle(spec, "m", ["a", "s"], FMAX, law, passive="linear")
-    assert h.saturation_tendon is None and m_tendon_count(spec) == 1
+    assert h.saturation_tendon is None and len(spec.tendons) == 1
     m = spec.compile()
     d = mujoco.MjData(m)
     k = FMAX * law.passive_fraction / (law.max_length - law.opt_length)
@@ -125,10 +125,6 @@ def test_passive_linear_option_keeps_rising_beyond_lmax():
     l15 = mm.peck_length_range(law)[1]
     over = k * (l15 - law.opt_length) - FMAX * law.passive(l15)
     assert over / FMAX == pytest.approx(0.2275, abs=2e-3)
-
-
-def m_tendon_count(spec: mujoco.MjSpec) -> int:
-    return len(spec.tendons)
 
 
 def test_force_affine_in_control_and_force_model():
@@ -176,9 +172,9 @@ def test_positive_control_shortens_tendon(kind):
     d = mujoco.MjData(m)
     _state(m, d, 0.04, 0.0, 1.0)
     assert d.actuator_force[0] < 0 and d.qfrc_actuator[0] < 0
-    for _ in range(20):
+    for _ in range(5):
         mujoco.mj_step(m, d)
-    assert d.ten_length[0] < 0.04 - 1e-4
+    assert d.ten_length[0] < 0.04 - 1e-3
 
 
 def test_constant_force_fibre_is_length_independent():
@@ -198,9 +194,12 @@ def test_constant_force_fibre_is_length_independent():
     assert d.actuator_force[0] == pytest.approx(-12.5)
 
 
-@pytest.mark.parametrize("integrator", [mujoco.mjtIntegrator.mjINT_EULER, mujoco.mjtIntegrator.mjINT_IMPLICITFAST])
+@pytest.mark.parametrize(
+    "integrator", [mujoco.mjtIntegrator.mjINT_EULER, mujoco.mjtIntegrator.mjINT_IMPLICITFAST]
+)
 def test_next_step_velocity_affine_in_control(integrator):
-    """One step from the same state is affine in u under Euler/implicitfast (not under discrete)."""
+    """One step is affine in u under Euler (exactly) and implicitfast (to h 2 Fmax/(L0 vmax m) ~ 1e-7 here,
+    the implicit FV-slope damping while shortening). Not under discrete (see the module docstring)."""
     spec = _spec(integrator, dt=2e-3, mass=0.01)
     mm.add_peck_muscle(spec, "m", ["a", "s"], FMAX, LARYNX)
     m = spec.compile()
@@ -213,7 +212,8 @@ def test_next_step_velocity_affine_in_control(integrator):
             d.qpos[0], d.qvel[0], d.ctrl[0] = l, -0.1, u
             mujoco.mj_step(m, d)
             qv.append(d.qvel[0])
-        assert abs(qv[1] - (qv[0] + 0.3 * (qv[2] - qv[0]))) <= 1e-9 * abs(qv[2] - qv[0])
+        tol = 1e-12 if integrator == mujoco.mjtIntegrator.mjINT_EULER else 1e-6
+        assert abs(qv[1] - (qv[0] + 0.3 * (qv[2] - qv[0]))) <= tol * abs(qv[2] - qv[0])
 
 
 def _three_muscle_spec(**kw) -> mujoco.MjSpec:
@@ -221,7 +221,7 @@ def _three_muscle_spec(**kw) -> mujoco.MjSpec:
     spec.worldbody.add_site(name="c", pos=[0.0, 0.01, 0.0])
     mm.add_peck_muscle(spec, "jaw", ["a", "s"], FMAX, JAW)
     mm.add_peck_muscle(spec, "lar", ["c", "s"], 3.0, LARYNX, passive="linear", fl_fit="minimax")
-    mm.add_constant_force_fibre(spec, "fib", ["c", "a", "s"], 7.25, rgba=(1, 0, 0, 1))
+    mm.add_constant_force_fibre(spec, "GGA/fib", ["c", "a", "s"], 7.25, rgba=(1, 0, 0, 1))
     return spec
 
 
