@@ -66,8 +66,9 @@ commit bcda205). Parts: {parts}.
   Saint Venant-Kirchhoff with the same parameters.
 * `model.json` maps template names (muscles, exciter groups, markers, parts) to MuJoCo names.
   Controls are muscle activations in [0, 1]; an exciter group drives its actuators with gains.
-* Mass-proportional Rayleigh damping (`mass_damping` in model.json, 1/s) is applied by frankmj's
-  simulator as a generalised force, because MuJoCo forbids joint damping on flex vertex bodies.
+* Rayleigh damping: stiffness-proportional as the flex `damping`; mass-proportional (`mass_damping`
+  in model.json, 1/s) as damping of the slide joints of each node body `<part>_s<i>`, whose jointless
+  child `<part>_v<i>` is the flex vertex (MuJoCo forbids joint damping on a vertex body itself).
 
 ## Licence and citation
 

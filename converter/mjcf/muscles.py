@@ -47,7 +47,7 @@ Where each part lives in the MuJoCo model:
   ``passive="saturating"`` (default) adds a companion tendon ``<name>_sat`` on the same sites with
   ``stiffness = -k`` and ``springlength = [0, lmax]``, which cancels the slope beyond lmax, so the sum
   is exactly Peck's ramp-then-constant, pf Fmax for l >= lmax; it is tensile or zero at every length.
-  The companion is invisible (alpha 0). ``passive="linear"`` omits it; beyond lmax the spring then
+  The companion is invisible (alpha 0) and adds one tendon (no actuator) per muscle. ``passive="linear"`` omits it; beyond lmax the spring then
   keeps rising, overshooting Peck by Fmax pf (l - lmax)/(lmax - lopt) (jaw muscles, pf 0.015,
   lmax/lopt 1.28: 0.012 Fmax at ln = 1.5; larynx, pf 0.2, lmax/lopt 1.21, r 0.1: 0.23 Fmax at ln = 1.5).
   Under ``integrator="discrete"`` the negative companion stiffness is clamped out of the implicit

@@ -33,7 +33,9 @@ positive and non-degenerate (tet mean ratio η > :data:`ETA_DEGENERATE`). Its co
 ``(n_tets - n_min) + QUALITY_WEIGHT·(1 - η_min)``, i.e. 5-tet before 6-tet, then the best worst tet.
 
 *Face bits.* A quad face's diagonal is stored as one bit per face, "the diagonal passes through
-the face's smallest global node index", which both sides compute identically.
+the face's smallest global node index", which both sides compute identically. A quad face that
+coincides with two triangular faces of other elements (a wedge's or pyramid's triangles, tet
+faces) is fixed to their common edge beforehand.
 
 *5-tet colouring.* Between two hexes sharing a face, the two 5-tet choices (alternating vertex
 quadruple ``{0,2,5,7}`` or ``{1,3,4,6}``) agree on the face iff ``c1 XOR c2 = p_f`` for a parity
@@ -644,7 +646,9 @@ def _preferred_colouring(
 ) -> tuple[NDArray[np.intp], NDArray[np.int8], int]:
     """Preferred 5-tet choice per element (-1 for non-hexes) and its face bits.
 
-    Returns ``(cstar (E,), pref_bits list-free array (E, 6) or -1, n_violated_faces)``.
+    Returns ``cstar`` (E,) (0/1 for hexes, -1 otherwise), ``pref`` (E, 6) the global face bits of
+    each hex's preferred 5-tet split (-1 for non-hexes), and the number of hex-hex faces on which
+    the preferred choices disagree.
     """
     cstar = np.full(els.n, -1, dtype=np.intp)
     pref = np.full((els.n, 6), -1, dtype=np.int8)
@@ -714,10 +718,6 @@ class _State:
     fbit: NDArray[np.int8]  # (F,) face bit, -1 free
     fcount: NDArray[np.intp]  # (F,) assigned elements on the face
     ebits: list[NDArray[np.int8]]  # per element the bits it imposes (when assigned)
-
-
-def _element_bits(cand: _Candidates, row: int, k: int) -> NDArray[np.int8]:
-    return cand.bits[row, k]
 
 
 def _assign(st: _State, faces: _Faces, e: int, bits: NDArray[np.int8], choice: int) -> None:

@@ -19,7 +19,8 @@ How each part of the template is realised (SI units, Badin frame):
   damping.
 * **Soft parts**: an explicit 3D flex over a conforming, all-positive tet split of the elements
   (:mod:`converter.mjcf.tetsplit`); each free node is a world-child body with three slide joints and
-  a lumped mass; nodes attached to a bone are flex vertices in that bone's frame (exact, no
+  a lumped mass (a node body with damped slides carrying a jointless vertex body, which realises
+  mass-proportional Rayleigh damping inside the model); nodes attached to a bone are flex vertices in that bone's frame (exact, no
   constraint rows); fixed nodes are vertices on the world body.
 * **Muscles**: every fibre segment is a two-site spatial tendon with an actuator
   (:mod:`converter.mjcf.muscles`): Peck law for jaw muscles, constant force for tongue fibres.
@@ -55,6 +56,7 @@ JAW_HINGE_RANGE = (-0.6, 0.25)  # rad about +y from the rest pose (positive clos
 JAW_TRAVEL_RANGE = (-0.012, 0.0)  # m of world-x condyle travel: forward up to the end of the guide
 VERTEX_SITE = "{part}_n{node}"
 VERTEX_BODY = "{part}_v{node}"
+NODE_BODY = "{part}_s{node}"
 CONTACT_STOP = 4  # contype/conaffinity bit for the bite stops
 
 
@@ -220,14 +222,20 @@ def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts
     for n in verts:
         n = int(n)
         if n not in owner:
-            name = VERTEX_BODY.format(part=part.name, node=n)
-            b = spec.worldbody.add_body(name=name, pos=nodes[n].tolist())
-            b.explicitinertial = True
-            b.mass = max(float(masses[n]), 1e-7)
-            b.ipos = [0.0, 0.0, 0.0]
-            b.inertia = [b.mass * 1e-6] * 3
+            # A node body carries the lumped mass and three world-axis slides whose damping realises
+            # mass-proportional Rayleigh damping (alpha m); the flex vertex is its jointless child,
+            # because MuJoCo refuses joint damping on a flex vertex body itself.
+            mass = max(float(masses[n]), 1e-7)
+            node_body = spec.worldbody.add_body(name=NODE_BODY.format(part=part.name, node=n), pos=nodes[n].tolist())
+            node_body.explicitinertial = True
+            node_body.mass = mass
+            node_body.ipos = [0.0, 0.0, 0.0]
+            node_body.inertia = [mass * 1e-6] * 3
             for ax, label in zip(np.eye(3), "xyz"):
-                b.add_joint(name=f"{name}_{label}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax.tolist())
+                node_body.add_joint(name=f"{node_body.name}_{label}", type=mujoco.mjtJoint.mjJNT_SLIDE,
+                                    axis=ax.tolist(), damping=part.material.rayleigh_alpha * mass)
+            name = VERTEX_BODY.format(part=part.name, node=n)
+            b = node_body.add_body(name=name)
             b.add_site(name=VERTEX_SITE.format(part=part.name, node=n))
             owner[n] = (name, np.zeros(3))
         vertbody.append(owner[n][0])
@@ -249,7 +257,7 @@ def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts
         "split": split.summary() if hasattr(split, "summary") else {},
     }
     if part.material.rayleigh_alpha:
-        index.mass_damping[part.name] = part.material.rayleigh_alpha
+        index.mass_damping[part.name] = part.material.rayleigh_alpha  # realised as node-body slide damping
     return owner
 
 

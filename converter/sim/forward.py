@@ -1,10 +1,4 @@
-"""Forward simulation of an exported model under an activation program.
-
-The runner adds what MJCF cannot hold: mass-proportional Rayleigh damping of flex vertices
-(``mass_damping`` in model.json, 1/s), applied each step as ``qfrc_applied = -alpha m v`` on the
-vertex slide joints (MuJoCo forbids joint damping on flex vertex bodies). Everything else is the
-model as written.
-"""
+"""Forward simulation of an exported model under an activation program (the model as written)."""
 
 from __future__ import annotations
 
@@ -34,32 +28,6 @@ class ModelHandle:
 
     def flex_id(self, name: str) -> int:
         return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_FLEX, name)
-
-
-@dataclass
-class MassDamping:
-    """-alpha m v on the slide dofs of flex vertex bodies."""
-
-    dofs: np.ndarray
-    coeff: np.ndarray  # alpha * mass per dof
-
-    @classmethod
-    def from_handle(cls, h: ModelHandle) -> "MassDamping":
-        m = h.model
-        dofs, coeff = [], []
-        for part, alpha in h.index.get("mass_damping", {}).items():
-            prefix = f"{part}_v"
-            for j in range(m.njnt):
-                body = m.jnt_bodyid[j]
-                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body) or ""
-                if name.startswith(prefix):
-                    dofs.append(m.jnt_dofadr[j])
-                    coeff.append(alpha * m.body_mass[body])
-        return cls(np.array(dofs, dtype=int), np.array(coeff))
-
-    def apply(self, d: mujoco.MjData) -> None:
-        if len(self.dofs):
-            d.qfrc_applied[self.dofs] = -self.coeff * d.qvel[self.dofs]
 
 
 @dataclass
@@ -132,7 +100,6 @@ def simulate(h: ModelHandle, program: ActivationProgram, *, record_every: int = 
     """Run ``program`` from the model's rest state to ``program.protocol.end``."""
     m = h.model
     d = mujoco.MjData(m)
-    damping = MassDamping.from_handle(h)
     n_steps = int(round(program.protocol.end / m.opt.timestep))
     frames: dict[str, list] = {k: [] for k in ("time", "qpos", "ctrl", "force", "len", "site", "vert")}
 
@@ -151,7 +118,6 @@ def simulate(h: ModelHandle, program: ActivationProgram, *, record_every: int = 
     t0 = time.perf_counter()
     for k in range(n_steps):
         d.ctrl[:] = program.controls(d.time + m.opt.timestep)
-        damping.apply(d)
         mujoco.mj_step(m, d)
         if not np.isfinite(d.qpos).all():
             break

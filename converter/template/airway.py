@@ -297,8 +297,8 @@ def closest_points_on_mesh(
     """Exact closest points of ``points`` (P, 3) on a triangle mesh.
 
     An upper bound per point comes from the ``k0`` triangles with the nearest centroids; every
-    triangle whose lower bound |p - centroid| - radius does not exceed it is then tested exactly,
-    so the result is the true nearest point. Returns (closest (P, 3), distance (P,), triangle
+    triangle whose lower bound |p - centroid| - radius does not exceed it (found with KD-tree ball
+    queries per triangle-size class) is then tested exactly, so the result is the true nearest point. Returns (closest (P, 3), distance (P,), triangle
     index (P,)).
     """
     v = np.asarray(vertices, float)
@@ -312,23 +312,35 @@ def closest_points_on_mesh(
     ic = ic.reshape(len(pts), -1)
     q = _closest_on_triangles(pts[:, None, :], tri[ic, 0], tri[ic, 1], tri[ic, 2])
     upper = np.linalg.norm(q - pts[:, None, :], axis=2).min(1)
+    # candidate triangles by radius class: centroid within upper + radius of the class
+    pi_all: list[NDArray[np.int64]] = []
+    ti_all: list[NDArray[np.int64]] = []
+    edges = np.unique(np.quantile(rad, [0.5, 0.9, 0.99, 1.0]))
+    lo = -np.inf
+    for hi in edges:
+        members = np.where((rad > lo) & (rad <= hi))[0]
+        lo = hi
+        if not len(members):
+            continue
+        lists = cKDTree(cen[members]).query_ball_point(pts, upper * (1 + 1e-9) + 1e-12 + rad[members].max())
+        lens = np.fromiter((len(x) for x in lists), np.int64, len(lists))
+        if lens.sum() == 0:
+            continue
+        pi = np.repeat(np.arange(len(pts)), lens)
+        ti = members[np.concatenate([np.asarray(x, np.int64) for x in lists])]
+        keep = np.linalg.norm(pts[pi] - cen[ti], axis=1) - rad[ti] <= upper[pi] * (1 + 1e-9) + 1e-12
+        pi_all.append(pi[keep])
+        ti_all.append(ti[keep])
+    pi = np.concatenate(pi_all)
+    ti = np.concatenate(ti_all)
+    qq = _closest_on_triangles(pts[pi], tri[ti, 0], tri[ti, 1], tri[ti, 2])
+    dd = np.linalg.norm(qq - pts[pi], axis=1)
+    order = np.lexsort((dd, pi))
+    first = order[np.r_[True, pi[order][1:] != pi[order][:-1]]]
     best = np.full(len(pts), np.inf)
     best_p = np.zeros_like(pts)
     best_t = np.zeros(len(pts), np.int64)
-    c2 = np.einsum("ij,ij->i", cen, cen)
-    chunk = max(1, int(4e6 // max(len(t), 1)))
-    for s0 in range(0, len(pts), chunk):
-        sl = slice(s0, min(s0 + chunk, len(pts)))
-        p = pts[sl]
-        d2 = np.einsum("ij,ij->i", p, p)[:, None] + c2[None] - 2.0 * p @ cen.T
-        lower = np.sqrt(np.maximum(d2, 0.0)) - rad[None]
-        pi, ti = np.nonzero(lower <= upper[sl, None] * (1 + 1e-9) + 1e-12)
-        qq = _closest_on_triangles(p[pi], tri[ti, 0], tri[ti, 1], tri[ti, 2])
-        dd = np.linalg.norm(qq - p[pi], axis=1)
-        order = np.lexsort((dd, pi))
-        first = order[np.r_[True, pi[order][1:] != pi[order][:-1]]]
-        rows = pi[first] + s0
-        best[rows], best_p[rows], best_t[rows] = dd[first], qq[first], ti[first]
+    best[pi[first]], best_p[pi[first]], best_t[pi[first]] = dd[first], qq[first], ti[first]
     return best_p, best, best_t
 
 

@@ -10,11 +10,9 @@ corners). As ArtiSynth's reader does, hexes are re-ordered to (L, K, J, I, P, O,
 element with reversed face winding -- which makes all of them positive. The wedges (I, J, K, M, N, O)
 are positive as stored.
 
-Layers: the ANSYS attributes carry no layer information, so layers come from connectivity: the
-through-thickness edges (I-M, J-N, K-O, L-P of the stored order) link the four node layers. Layer 0
-is the deep surface (facing bone/teeth: the jaw-attachment nodes all lie on it), layer 3 the skin.
-``node_sets``: "internal", "middle" (two layers), "external"; ``element_sets``: "layer_inner",
-"layer_middle", "layer_outer".
+Layers: not identified. The ANSYS attributes carry no layer information, and the through-thickness
+edges cannot be read off the node order (about 100 hexes are rotated, so I-M is not always the
+thickness direction); ``node_sets`` / ``element_sets`` are left empty.
 
 Muscles (thesis Table A.2; ``BadinFaceDemo`` / ``AnsysFaceMuscleFiberReader``): the macro lists 12
 muscles; MAS (masseter) is dropped (its markers are absent from the node file, and ArtiSynth deletes
@@ -181,8 +179,8 @@ def read_face_macro(path: str | Path) -> list[tuple[str, list[list[int]]]]:
 # Mesh
 
 
-def load_mesh() -> tuple[NDArray[np.float64], dict[str, NDArray[np.int64]], NDArray[np.int64]]:
-    """Face nodes (m), positive cells {"hex", "wedge"} and the stored-order thickness edges (T, 2).
+def load_mesh() -> tuple[NDArray[np.float64], dict[str, NDArray[np.int64]]]:
+    """Face nodes (m) and positive cells {"hex", "wedge"}.
 
     Raises DataError when node ids are not 1..N or an element is neither a hex nor a K=L, O=P wedge.
     """
@@ -197,41 +195,8 @@ def load_mesh() -> tuple[NDArray[np.float64], dict[str, NDArray[np.int64]], NDAr
         np.array_equal(w[:, 2], w[:, 3]) and np.array_equal(w[:, 6], w[:, 7])
     ):
         raise DataError(f"{MESH_ELEM}: expected hexes and K=L, O=P wedges only")
-    thick = np.vstack([hexes[:, [0, 4]], hexes[:, [1, 5]], hexes[:, [2, 6]], hexes[:, [3, 7]],
-                       w[:, [0, 4]], w[:, [1, 5]], w[:, [2, 6]]])
     cells = {"hex": hexes[:, HEX_REORDER].copy(), "wedge": w[:, [0, 1, 2, 4, 5, 6]].copy()}
-    return xyz, cells, np.unique(np.sort(thick, axis=1), axis=0)
-
-
-def node_layers(n_nodes: int, thickness_edges: NDArray[np.int64], deep: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Layer index 0..L-1 of every node from the through-thickness edges; layer 0 holds ``deep``.
-
-    Each through-thickness chain is walked from the end node that belongs to ``deep``'s side.
-    Nodes on no chain get -1.
-    """
-    nbr: list[list[int]] = [[] for _ in range(n_nodes)]
-    for a, b in thickness_edges.tolist():
-        nbr[a].append(b)
-        nbr[b].append(a)
-    layer = np.full(n_nodes, -1, np.int64)
-    ends = [i for i in range(n_nodes) if len(nbr[i]) == 1]
-    deep_set = set(deep.tolist())
-    visited: set[int] = set()
-    for s in ends:
-        if s in visited:
-            continue
-        chain, prev, cur = [s], -1, s
-        while True:
-            nxt = [n for n in nbr[cur] if n != prev]
-            if not nxt:
-                break
-            prev, cur = cur, nxt[0]
-            chain.append(cur)
-        visited.update(chain)
-        if chain[-1] in deep_set and chain[0] not in deep_set:
-            chain.reverse()
-        layer[chain] = np.arange(len(chain))
-    return layer
+    return xyz, cells
 
 
 # ---------------------------------------------------------------------------------------------
@@ -344,17 +309,12 @@ def build_face(jaw_pose: NDArray[np.float64] | None = None) -> Template:
     Returns:
         A :class:`Template` named "face" (SI, Badin frame).
     """
-    nodes, cells, thick = load_mesh()
+    nodes, cells = load_mesh()
     n = len(nodes)
     jaw_idx = read_int_list(fetch(JAW_ATTACH))
     if jaw_idx.min() < 0 or jaw_idx.max() >= n:
         raise DataError(f"{JAW_ATTACH}: 0-based indices outside 0..{n - 1}")
     jaw_idx = np.unique(jaw_idx)
-    layer = node_layers(n, thick, jaw_idx)
-    if (layer < 0).any():
-        raise DataError(f"{MESH_ELEM}: {(layer < 0).sum()} nodes are on no through-thickness edge")
-    n_layers = int(layer.max()) + 1
-    elem_layer = {k: layer[c].min(axis=1) for k, c in cells.items()}
 
     pose = np.eye(4) if jaw_pose is None else np.asarray(jaw_pose, float)
     inv = np.linalg.inv(pose)
@@ -386,7 +346,6 @@ def build_face(jaw_pose: NDArray[np.float64] | None = None) -> Template:
         abbr: ExciterGroup(name=abbr, targets=[f"{abbr}_L", f"{abbr}_R"], gains=[1.0, 1.0], structure="face")
         for abbr in TABLE_A2
     }
-    names = {0: "inner", n_layers - 2: "outer"}
     part = SoftPart(
         name=PART,
         nodes=nodes,
@@ -397,16 +356,6 @@ def build_face(jaw_pose: NDArray[np.float64] | None = None) -> Template:
             source_units="m",
             transform="identity (Badin frame as stored); hex node order reversed (L K J I P O N M)",
         ),
-        node_sets={
-            "internal": np.where(layer == 0)[0],
-            "middle": np.where((layer > 0) & (layer < n_layers - 1))[0],
-            "external": np.where(layer == n_layers - 1)[0],
-        },
-        element_sets={
-            f"layer_{names.get(k, 'middle')}_{t}": (t, np.where(elem_layer[t] == k)[0])
-            for t in cells
-            for k in range(n_layers - 1)
-        },
         inverted_handling=(
             f"all {len(cells['hex'])} hexes are stored with mirrored winding (every corner Jacobian negative); "
             "re-ordered to (L K J I P O N M), which makes all of them positive; "
