@@ -97,7 +97,8 @@ def _add_optional_commands(sub: argparse._SubParsersAction) -> None:
     """Subcommands contributed by other subpackages (each module exposes ``add_commands``)."""
     import importlib
 
-    for module in ("converter.mjcf.cli", "converter.sim.cli", "converter.registration.cli"):
+    for module in ("converter.mjcf.cli", "converter.sim.cli", "converter.inverse.cli", "converter.envs.cli",
+                   "converter.registration.cli"):
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:

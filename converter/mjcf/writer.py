@@ -198,9 +198,19 @@ def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts
                    index: ModelIndex) -> dict[int, tuple[str, np.ndarray]]:
     """Add one soft part as a flex; returns node -> (body name, body-local position) for every node."""
     split = split_to_tets(part.nodes, part.cells)
-    if split.n_nonpositive:
-        raise InputError(f"soft part '{part.name}': {split.n_nonpositive} tets of the simulation split are not positive")
     tets = split.tets
+    bad = (split.tet_volume <= 0) | (split.tet_eta <= 1e-9)
+    if bad.any():
+        # A flex must not start inverted. Degenerate source elements (a flat palate tet) and the rare
+        # element with no positive split (one distorted face wedge) lose those tets; refuse if that
+        # removes more than 0.01 % of the part's volume.
+        lost = float(np.abs(split.tet_volume[bad]).sum() / np.abs(split.tet_volume).sum())
+        if lost > 1e-4:
+            raise InputError(f"soft part '{part.name}': {int(bad.sum())} tets of the simulation split are "
+                             f"inverted ({lost:.2%} of the volume)")
+        tets = tets[~bad]
+        index.notes.append(f"{part.name}: dropped {int(bad.sum())} non-positive tets of degenerate or distorted "
+                           f"source elements ({lost:.1e} of the volume)")
     nodes = split.all_nodes(part.nodes)  # Steiner points, if any, follow the input nodes
     masses = _lumped_masses(nodes, tets, part.material.density)
     owner: dict[int, tuple[str, np.ndarray]] = {}
@@ -309,8 +319,54 @@ def _site_for(spec: mujoco.MjSpec, anchor, template: Template, owners: dict, cac
             spec.worldbody.add_site(name=cache[key], pos=np.asarray(anchor.position).tolist())
         return cache[key]
     if isinstance(anchor, EmbeddedPoint):
-        raise InputError("embedded muscle points are not supported by the MJCF writer yet")
+        key = ("embedded", anchor.part, tuple(np.round(anchor.rest, 9)))
+        if key not in cache:
+            k = int(anchor.nodes[int(np.argmax(anchor.weights))])
+            offset = np.asarray(anchor.rest) - template.soft[anchor.part].nodes[k]
+            cache[key] = _offset_site(spec, template, owners, anchor.part, k, offset, f"{anchor.part}_e{len(cache)}")
+        return cache[key]
     raise TypeError(f"unknown anchor {anchor!r}")
+
+
+def _offset_site(spec: mujoco.MjSpec, template: Template, owners: dict, part: str, node: int,
+                 offset: np.ndarray, name: str) -> str:
+    """A site at ``node``'s rest position + ``offset`` (world), carried by the body that owns the node.
+
+    Embedded points are approximated by their dominant node: vertex bodies only translate, so the
+    site keeps its rest offset from that node (exact for rigid owners, first order for soft ones).
+    """
+    body, local = owners[part][node]
+    if body == "world":
+        pos = np.asarray(local) + offset
+        spec.worldbody.add_site(name=name, pos=pos.tolist())
+    elif body in template.rigid:
+        R = template.rigid[body].pose[:3, :3]
+        spec.body(body).add_site(name=name, pos=(np.asarray(local) + R.T @ offset).tolist())
+    else:
+        spec.body(body).add_site(name=name, pos=(np.asarray(local) + offset).tolist())
+    return name
+
+
+def _add_embedded_attachments(spec: mujoco.MjSpec, template: Template, owners: dict, index: ModelIndex) -> None:
+    """FE-FE attachments as stiff ``connect`` equalities from each attached node's vertex body to the
+    body that carries the target point's dominant node."""
+    for att in template.attachments.values():
+        if att.kind != "embedded" or att.part not in owners or att.target not in owners or not att.embedding:
+            continue
+        n_eq = 0
+        for node, emb in zip(att.nodes, att.embedding):
+            body1, _ = owners[att.part][int(node)]
+            k = int(emb.nodes[int(np.argmax(emb.weights))])
+            body2, _ = owners[att.target][k]
+            if body1 == body2 or not body1.startswith(f"{att.part}_v"):
+                continue
+            eq = spec.add_equality(name=f"{att.name}_{int(node)}", type=mujoco.mjtEq.mjEQ_CONNECT,
+                                   objtype=mujoco.mjtObj.mjOBJ_BODY, name1=body1,
+                                   name2="world" if body2 == "world" else body2)
+            eq.data[:3] = [0.0, 0.0, 0.0]
+            eq.solref = [0.005, 1.0]
+            n_eq += 1
+        index.notes.append(f"attachment {att.name}: {n_eq} connect equalities to {att.target}")
 
 
 def _add_muscles(spec: mujoco.MjSpec, template: Template, owners: dict, opts: WriterOptions,
@@ -387,6 +443,7 @@ def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[m
         if name not in template.soft:
             raise InputError(f"soft part '{name}' is not in template '{template.name}'")
         owners[name] = _add_soft_part(spec, template, template.soft[name], opts, index)
+    _add_embedded_attachments(spec, template, owners, index)
     _add_muscles(spec, template, owners, opts, index)
     resolve_exciters(template, index)
     for set_name, ms in template.markers.items():

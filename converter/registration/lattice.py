@@ -113,33 +113,47 @@ class Lattice:
         rows = np.repeat(np.arange(n), m)
         return sp.csr_matrix((w.ravel(), (rows, idx.ravel())), shape=(n, self.n_control))
 
-    def smoothness(self) -> sp.csr_matrix:
-        """Scalar matrix S (n_control, n_control): ``sum_c d_c^T S d_c = int ||grad d||^2 dV`` (eq. 3.18), m."""
+    def cells_containing(self, x: FloatArray) -> IntArray:
+        """Sorted flat indices (C-order over ``cells``) of the cells that contain points ``x``."""
+        u = self.to_lattice(np.asarray(x, dtype=float).reshape(-1, 3))
+        ijk = np.stack([_cell_and_offset(u[:, k], int(self.cells[k]))[0] for k in range(3)], axis=1)
+        return np.unique(np.ravel_multi_index(ijk.T, tuple(int(c) for c in self.cells)))
+
+    def cell_controls(self, cells: IntArray) -> IntArray:
+        """Control-point indices (n_cells, (degree+1)^3) supporting the given flat cells."""
+        ijk = np.stack(np.unravel_index(cells, tuple(int(c) for c in self.cells)), axis=1)
+        r = np.arange(self.degree + 1)
+        ny, nz = self.shape[1], self.shape[2]
+        idx = ((ijk[:, 0, None, None, None] + r[:, None, None]) * ny + (ijk[:, 1, None, None, None] + r[None, :, None])) * nz + (
+            ijk[:, 2, None, None, None] + r[None, None, :]
+        )
+        return idx.reshape(len(cells), -1)
+
+    def smoothness(self, cells: IntArray | None = None) -> sp.csr_matrix:
+        """Scalar matrix S (n_control, n_control): ``sum_c d_c^T S d_c = int ||grad d||^2 dV`` (eq. 3.18), m.
+
+        The integral runs over the given flat ``cells`` (default: the whole lattice box).
+        """
+        if cells is None:
+            cells = np.arange(int(np.prod(self.cells)))
         gl_t, gl_w = np.polynomial.legendre.leggauss(4)
         t = (gl_t + 1) / 2
         w = gl_w / 2
-        mats = []
-        for k in range(3):
-            n_cells = int(self.cells[k])
-            n_ctrl = self.shape[k]
-            val, der = _basis_1d(t, self.degree)
-            m_loc = np.einsum("q,qa,qb->ab", w, val, val)
-            g_loc = np.einsum("q,qa,qb->ab", w, der, der)
-            m1 = np.zeros((n_ctrl, n_ctrl))
-            g1 = np.zeros((n_ctrl, n_ctrl))
-            for c in range(n_cells):
-                sl = slice(c, c + self.degree + 1)
-                m1[sl, sl] += m_loc
-                g1[sl, sl] += g_loc
-            mats.append((sp.csr_matrix(m1), sp.csr_matrix(g1)))
+        val, der = _basis_1d(t, self.degree)
+        m_loc = np.einsum("q,qa,qb->ab", w, val, val)
+        g_loc = np.einsum("q,qa,qb->ab", w, der, der)
         h = self.spacing
-        (mx, gx), (my, gy), (mz, gz) = mats
-        s = (
-            sp.kron(gx, sp.kron(my, mz)) * (h[1] * h[2] / h[0])
-            + sp.kron(mx, sp.kron(gy, mz)) * (h[0] * h[2] / h[1])
-            + sp.kron(mx, sp.kron(my, gz)) * (h[0] * h[1] / h[2])
+        loc = (
+            np.kron(g_loc, np.kron(m_loc, m_loc)) * (h[1] * h[2] / h[0])
+            + np.kron(m_loc, np.kron(g_loc, m_loc)) * (h[0] * h[2] / h[1])
+            + np.kron(m_loc, np.kron(m_loc, g_loc)) * (h[0] * h[1] / h[2])
         )
-        return sp.csr_matrix(s)
+        ctrl = self.cell_controls(np.asarray(cells, dtype=np.int64))
+        m = ctrl.shape[1]
+        rows = np.repeat(ctrl, m, axis=1).ravel()
+        cols = np.tile(ctrl, (1, m)).ravel()
+        vals = np.tile(loc.ravel(), len(ctrl))
+        return sp.csr_matrix((vals, (rows, cols)), shape=(self.n_control, self.n_control))
 
     def jacobian_dets(self, control: FloatArray, samples: int = 3) -> FloatArray:
         """det of the deformation gradient at ``samples^3`` points per cell (cells,) x samples^3.

@@ -40,9 +40,21 @@ class QualityControlConfig:
     lambda_cap: float = 0.5
 
 
+IDEAL_TRIANGLE = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, np.sqrt(3.0) / 2, 0.0]])
+
+
+def _triangle_eta(x: FloatArray) -> FloatArray:
+    a = 0.5 * np.linalg.norm(np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), axis=1)
+    l2 = sum(np.sum((x[:, (k + 1) % 3] - x[:, k]) ** 2, axis=1) for k in range(3))
+    return 4.0 * np.sqrt(3.0) * a / np.maximum(l2, 1e-300)
+
+
 def fit_ideal_elements(x: FloatArray, kind: str) -> tuple[FloatArray, FloatArray]:
-    """Best-fit similar ideal elements (E, n, 3) of elements ``x`` (E, n, 3) and their scales (E,)."""
-    ideal = IDEAL_ELEMENTS[kind]
+    """Best-fit similar ideal elements (E, n, 3) of elements ``x`` (E, n, 3) and their scales (E,).
+
+    ``kind`` is an element type of :mod:`elements` or ``"tri"`` (equilateral triangle).
+    """
+    ideal = IDEAL_TRIANGLE if kind == "tri" else IDEAL_ELEMENTS[kind]
     a = ideal - ideal.mean(axis=0)
     c = x.mean(axis=1, keepdims=True)
     b = x - c
@@ -56,7 +68,8 @@ def fit_ideal_elements(x: FloatArray, kind: str) -> tuple[FloatArray, FloatArray
 
 @dataclass
 class QualityControl:
-    """Quality-control energy of one volumetric mesh (``cells`` as in :mod:`elements`)."""
+    """Quality-control energy of one mesh: ``cells`` as in :mod:`elements`, or ``{"tri": faces}``
+    for a triangle surface (ideal: equilateral; a triangle's orientation is not checked)."""
 
     cells: dict[str, IntArray]
     config: QualityControlConfig = field(default_factory=QualityControlConfig)
@@ -67,7 +80,8 @@ class QualityControl:
     eta: FloatArray = field(default_factory=lambda: np.zeros(0), init=False)
 
     def __post_init__(self) -> None:
-        self._kinds = [(k, np.asarray(self.cells[k])) for k in ELEMENT_ORDER if k in self.cells and len(self.cells[k])]
+        kinds = ("tri",) + ELEMENT_ORDER
+        self._kinds = [(k, np.asarray(self.cells[k])) for k in kinds if k in self.cells and len(self.cells[k])]
         self._count = sum(len(c) for _, c in self._kinds)
 
     def gaussian_factors(self, eta: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -83,7 +97,7 @@ class QualityControl:
         etas, ideals, scales = [], [], []
         for kind, conn in self._kinds:
             xe = x[conn]
-            eta, _, _ = element_eta_jr(xe, kind)
+            eta = _triangle_eta(xe) if kind == "tri" else element_eta_jr(xe, kind)[0]
             xi, s = fit_ideal_elements(xe, kind)
             etas.append(eta)
             ideals.append(xi)

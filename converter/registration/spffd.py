@@ -6,8 +6,9 @@ All source components are embedded in one B-spline lattice (:mod:`lattice`) whos
     E_DF = E_corr' + w_reg (E_smooth + sum_M w_M E_shape(M)) [+ w_q E_quality]   (3.2, 3.18, 3.19, 3.20)
 
 * ``E_corr'`` - fixed-target anisotropic pairs from step 1 (eq. 3.5);
-* ``E_smooth`` - ``int ||grad d||^2 dV`` of the lattice displacement *of the current level*, divided
-  by the lattice volume (eq. 3.18);
+* ``E_smooth`` - ``int ||grad d||^2 dV`` of the lattice displacement *of the current level* over the
+  cells that contain nodes, divided by their volume (eq. 3.18); control points that support no
+  such cell do not move (they influence no node) and are left out of the unknowns;
 * ``E_shape(M)`` - the ASAP energy of component M measured against its *template* rest shape,
   through the FFD (eq. 3.19), with ``w_M`` = 1.0 for components with target geometry, 3.0 otherwise;
 * ``E_quality`` - optional element-quality control of volumetric components (§3.2.4).
@@ -81,7 +82,7 @@ class FfdConfig:
     min_level_iterations: int = 3
     stall_tol: float = 2e-3
     margin: float = 0.05
-    pcg_iterations: int = 8
+    pcg_iterations: int = 3
     quality: QualityControlConfig | None = None
     run_all_iterations: bool = False
 
@@ -168,14 +169,16 @@ def pcg(
 class _LevelProblem:
     """The quadratic of one iteration on one level (control points ``p`` flat, 3 n_control)."""
 
-    def __init__(self, embedded: list[_Embedded], pairs: Pairs, lattice: Lattice, cfg: FfdConfig) -> None:
+    def __init__(self, embedded: list[_Embedded], pairs: Pairs, lattice: Lattice, cells: np.ndarray, active: np.ndarray, cfg: FfdConfig) -> None:
         self.embedded = embedded
         self.pairs = pairs
         self.lattice = lattice
         self.cfg = cfg
-        self.p0 = lattice.control_points.copy()
-        self.smooth = lattice.smoothness() / lattice.volume
-        self.n = lattice.n_control
+        self.active = active
+        self.p0 = lattice.control_points[active].copy()
+        volume = len(cells) * float(np.prod(lattice.spacing))
+        self.smooth = sp.csr_matrix(lattice.smoothness(cells)[active][:, active]) / volume
+        self.n = len(active)
 
     def energy(self, p: FloatArray) -> float:
         return sum(self.energy_terms(p).values())
@@ -274,9 +277,8 @@ def transfer(
     for c in components:
         with timings.measure("ffd.setup", -1, c.name):
             shape_models[c.name] = asap_for(c.nodes, c.triangles, c.cells) if cfg.shape else None
-            quality_models[c.name] = (
-                QualityControl(c.cells, cfg.quality, n_nodes=len(c.nodes)) if cfg.quality is not None and c.is_volumetric and c.cells else None
-            )
+            qcells = c.cells if c.cells is not None else {"tri": c.triangles}
+            quality_models[c.name] = QualityControl(qcells, cfg.quality, n_nodes=len(c.nodes)) if cfg.quality is not None else None
     history: list[dict[str, float]] = []
     levels: list[LevelInfo] = []
     iteration = 0
@@ -286,17 +288,19 @@ def transfer(
         allx = np.concatenate([pos[c.name] for c in components])
         with timings.measure("ffd.lattice", level, "all"):
             lattice = fit_lattice(allx, _level_spacing(allx, cfg, level), cfg.degree, cfg.margin)
+            cells = lattice.cells_containing(allx)
+            active = np.unique(lattice.cell_controls(cells))
             embedded = []
             for c in components:
-                b = lattice.basis(pos[c.name])
+                b = sp.csr_matrix(lattice.basis(pos[c.name])[:, active])
                 embedded.append(_Embedded(c, b, sp.kron(b, sp.identity(3), format="csr"), shape_models[c.name], quality_models[c.name]))
             level_pairs = Pairs.concat([pairs[e.component.name].compose(e.basis) for e in embedded if e.component.name in pairs])
-            problem = _LevelProblem(embedded, level_pairs, lattice, cfg)
+            problem = _LevelProblem(embedded, level_pairs, lattice, cells, active, cfg)
             radius = injective_radius(lattice, cfg.bound_ratio)
         p = problem.p0.ravel().copy()
         _local_steps(embedded, p, timings, level)
         with timings.measure("ffd.factorise", level, "all"):
-            lu = splu(problem.hessian_matrix())
+            lu = splu(problem.hessian_matrix(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         prev_e: float | None = None
         it_level = 0
         while iteration < cfg.max_iterations:
@@ -333,7 +337,9 @@ def transfer(
         for em in embedded:
             pos[em.component.name] = em.basis @ pmat
         with timings.measure("ffd.verify", level, "all"):
-            dets = lattice.jacobian_dets(pmat, samples=3)
+            full = lattice.control_points.copy()
+            full[active] = pmat
+            dets = lattice.jacobian_dets(full, samples=3)
         disp = np.linalg.norm(pmat - problem.p0, axis=1).max() / float(lattice.spacing.min())
         levels.append(LevelInfo(level, float(lattice.spacing[0]), tuple(int(c) for c in lattice.cells), it_level, float(disp), float(dets.min())))  # type: ignore[arg-type]
         if stopped or iteration >= cfg.max_iterations:

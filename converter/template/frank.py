@@ -75,12 +75,24 @@ def build_template(components: Iterable[str] | str = "frank") -> Template:
     if "soft_palate" in wanted:
         from converter.template.palate import build_soft_palate
 
-        fragments.append(build_soft_palate())
+        # ArtiSynth's linear palate material (E 15 kPa, nu 0.49) rather than thesis Table 2.2's
+        # E 500 Pa, nu 0.4995: the mesh and muscles come from ArtiSynth's palate models, and nu 0.4995
+        # makes a linear-tet flex lock and ill-conditioned (lambda/mu = 1000).
+        fragments.append(build_soft_palate(material="artisynth"))
+        fragments[-1].notes.append("soft palate material: ArtiSynth palate (E 15 kPa, nu 0.49) instead of thesis "
+                                   "Table 2.2 (E 500 Pa, nu 0.4995), which a linear-tet flex cannot use")
     if "face" in wanted:
         from converter.template.face import build_face
 
-        fragments.append(build_face())
+        # The face FEM was built against the jaw's loaded pose (its jaw nodes lie 0.61 mm from the
+        # loaded jaw vs 0.78 mm from the rest jaw); attach it in the rest pose so that the template's
+        # rest state has no prestrain: local = inv(T_rest) node.
+        fragments.append(build_face(jaw_pose=fragments[0].rigid["jaw"].pose))
     template = merge(name, fragments)
+    if "soft_palate" in wanted and "tongue" in wanted:
+        from converter.template.palate import resolve_tongue_attachment
+
+        resolve_tongue_attachment(template)
     if "airway" in wanted:
         from converter.template.airway import build_airway
 

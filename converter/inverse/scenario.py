@@ -1,0 +1,219 @@
+"""Inverse-tracking scenarios: the ``[targets]`` and ``[tracking]`` sections of a scenario TOML.
+
+Same file style as the forward vowel scenarios (``[scenario]``, ``[protocol]``, ``[activations]``
+read by :func:`converter.sim.scenario.load_scenario`), plus::
+
+    [targets]
+    source = "forward"        # "forward": run [protocol]/[activations] forward from rest and record
+                              # "file":    targets = "file.npz" (relative to the scenario file)
+                              # "palate":  tongue markers rise vertically to the maxilla (§5.2.1)
+    targets = "motion.npz"    # for source = "file"
+    tongue = { dorsum = 35 }  # or a list of site names; dorsum = N uses targets.dorsum_sites
+    jaw = ["marker_lowerincisor", "marker_ltmj", "marker_rtmj"]   # site names (any rigid-body sites)
+    weights = { tongue = 1.0, jaw = 1.0 }                         # per-part marker weights
+    rise_start = 0.10         # "palate": targets start rising (s); jaw targets stay at t = 0
+    rise_end = 0.17           # "palate": tongue targets touch the palate
+    clearance = 0.0           # "palate": stop this far (m) below the maxilla surface
+
+    [tracking]
+    controls = ["GGP", "bi_ad", ...]  # exciter groups or muscles (default: every muscle)
+    bilateral = false         # left and right share one activation
+    wm = 1.0                  # weights of eq. 2.11
+    wa = 0.001
+    wd = 0.0001
+    position_gain = 1.0       # beta: v* = dx*/dt + beta (x* - x)/h   (kp = beta/h)
+    velocity_scale = 1000.0   # residual in mm/s (ArtiSynth's units)
+    damping_form = "h2"       # wd/h^2 (issue 6) or "h" (ArtiSynth's DampingTerm)
+    relinearize = 0           # extra linearisations per step around the QP solution
+    track_from = 0.0          # before this time the controls are 0 (settling under gravity)
+    end = 0.4                 # default: the last target time
+    solver = "daqp"
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from converter.errors import InputError
+from converter.inverse.controls import ControlMap, build_control_map
+from converter.inverse.targets import (
+    TargetTrajectory,
+    dorsum_sites,
+    load_targets,
+    palate_contact_points,
+    ramp,
+)
+from converter.inverse.tracker import TrackingConfig
+from converter.sim.scenario import Scenario, compile_program, load_scenario
+
+TARGET_SOURCES = ("forward", "file", "palate")
+
+
+@dataclass
+class InverseScenario:
+    """A scenario with its tracking configuration."""
+
+    base: Scenario
+    source: str
+    targets_file: Path | None
+    marker_spec: dict[str, object]
+    part_weights: dict[str, float]
+    controls: list[str] | None
+    bilateral: bool
+    config: TrackingConfig
+    rise_start: float
+    rise_end: float
+    clearance: float
+
+    @property
+    def name(self) -> str:
+        return self.base.name
+
+
+def load_inverse_scenario(path: str | Path) -> InverseScenario:
+    """Read and validate an inverse scenario file."""
+    base = load_scenario(path)
+    tg = base.extra.get("targets", {})
+    tr = base.extra.get("tracking", {})
+    if not isinstance(tg, dict) or not isinstance(tr, dict):
+        raise InputError(f"{path}: [targets] and [tracking] must be tables")
+    source = str(tg.get("source", "file" if "targets" in tg else "forward"))
+    if source not in TARGET_SOURCES:
+        raise InputError(f"{path}: [targets] source must be one of {TARGET_SOURCES}, got {source!r}")
+    tfile = None
+    if source == "file":
+        if "targets" not in tg:
+            raise InputError(f"{path}: [targets] source = 'file' needs targets = \"file.npz\"")
+        tfile = (Path(path).parent / str(tg["targets"])).resolve()
+    markers = {k: v for k, v in tg.items() if k in ("tongue", "jaw", "hyoid", "markers")}
+    if source != "file" and not markers:
+        raise InputError(f"{path}: [targets] needs markers (tongue = ..., jaw = [...])")
+    allowed = {f.name for f in fields(TrackingConfig)}
+    unknown = set(tr) - allowed - {"controls", "bilateral"}
+    if unknown:
+        raise InputError(f"{path}: unknown [tracking] keys {sorted(unknown)}")
+    kw = {k: v for k, v in tr.items() if k in allowed}
+    try:
+        cfg = TrackingConfig(**kw)
+        for f in ("wm", "wa", "wd", "position_gain", "velocity_scale", "fd_delta", "track_from", "active_threshold"):
+            setattr(cfg, f, float(getattr(cfg, f)))
+        cfg.relinearize, cfg.threads = int(cfg.relinearize), int(cfg.threads)
+        if cfg.end is not None:
+            cfg.end = float(cfg.end)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{path}: bad [tracking] value ({exc})") from None
+    cfg.validate()
+    controls = tr.get("controls")
+    if controls is not None and (not isinstance(controls, list) or not all(isinstance(c, str) for c in controls)):
+        raise InputError(f"{path}: [tracking] controls must be a list of names")
+    weights = tg.get("weights", {})
+    if not isinstance(weights, dict):
+        raise InputError(f"{path}: [targets] weights must be a table part -> weight")
+    return InverseScenario(
+        base=base, source=source, targets_file=tfile, marker_spec=markers,
+        part_weights={str(k): float(v) for k, v in weights.items()}, controls=controls,
+        bilateral=bool(tr.get("bilateral", False)), config=cfg,
+        rise_start=float(tg.get("rise_start", base.protocol.settle)),
+        rise_end=float(tg.get("rise_end", base.protocol.ramp_end)), clearance=float(tg.get("clearance", 0.0)),
+    )
+
+
+def resolve_markers(spec: dict[str, object], model: mujoco.MjModel, index: dict,
+                    site_id: dict[str, int]) -> tuple[list[str], list[str]]:
+    """(site names, part labels) of the ``[targets]`` marker lists."""
+    names, parts = [], []
+    for part, val in spec.items():
+        if isinstance(val, dict) and "dorsum" in val:
+            sites = dorsum_sites(model, index, int(val["dorsum"]))
+        elif isinstance(val, list):
+            sites = [str(s) for s in val]
+        else:
+            raise InputError(f"[targets] {part} must be a list of site names or {{ dorsum = N }}")
+        for s in sites:
+            if s not in site_id:
+                raise InputError(f"[targets] {part}: the model has no site '{s}'")
+            if s in names:
+                raise InputError(f"[targets] site '{s}' is listed twice")
+            names.append(s)
+            parts.append(part)
+    return names, parts
+
+
+def make_controls(scn: InverseScenario, handle) -> ControlMap:
+    return build_control_map(handle.index, handle.actuator_id, handle.model.nu, scn.controls,
+                             bilateral=scn.bilateral, absent=scn.base.absent)
+
+
+def make_targets(scn: InverseScenario, handle, *, progress=None) -> tuple[TargetTrajectory, dict]:
+    """The target trajectory of a scenario, and extra facts for the report (e.g. the forward run)."""
+    m = handle.model
+    info: dict = {}
+    if scn.source == "file":
+        tgt = load_targets(scn.targets_file)
+        for s in tgt.names:
+            if s not in handle.site_id:
+                raise InputError(f"{scn.targets_file}: the model has no site '{s}'")
+        w = np.array([scn.part_weights.get(p, w0) for p, w0 in zip(tgt.parts, tgt.weights)])
+        return TargetTrajectory(tgt.time, tgt.positions, tgt.names, tgt.parts, w), info
+    names, parts = resolve_markers(scn.marker_spec, m, handle.index, handle.site_id)
+    weights = np.array([scn.part_weights.get(p, 1.0) for p in parts])
+    ids = np.array([handle.site_id[s] for s in names])
+    if scn.source == "forward":
+        from converter.sim.forward import simulate
+
+        program = compile_program(scn.base, handle.index, handle.actuator_id, m.nu)
+        traj = simulate(handle, program, progress=progress)
+        if not np.isfinite(traj.qpos).all():
+            raise InputError("the forward run that generates the targets went unstable")
+        info = {"forward_program": program, "forward_ctrl": traj.ctrl, "forward_time": traj.time}
+        return TargetTrajectory(traj.time, traj.site_xpos[:, ids], names, parts, weights), info
+    # palate: tongue markers rise vertically to the maxilla, the others stay at their t = 0 positions
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    x0 = d.site_xpos[ids].copy()
+    h = m.opt.timestep
+    end = scn.config.end if scn.config.end is not None else scn.base.protocol.end
+    t = np.arange(int(round(end / h)) + 1) * h
+    # the tongue's start is where it has settled under gravity at rise_start (controls 0)
+    ds = mujoco.MjData(m)
+    mujoco.mj_forward(m, ds)
+    while ds.time < scn.rise_start - 0.5 * h:
+        mujoco.mj_step(m, ds)
+    mujoco.mj_kinematics(m, ds)
+    xs = ds.site_xpos[ids].copy()
+    tongue = np.array([p == "tongue" for p in parts])
+    goal = x0.copy()
+    if tongue.any():
+        goal[tongue] = palate_contact_points(m, xs[tongue], clearance=scn.clearance)
+    pos = np.repeat(x0[None], len(t), axis=0)
+    s = ramp(t, scn.rise_start, scn.rise_end)[:, None]
+    pos[:, tongue] = (1 - s) * xs[tongue][None] + s * goal[tongue][None]
+    pos[t < scn.rise_start] = np.where(tongue[None, :, None], xs[None], x0[None])[0]
+    info = {"rise_mm": (1e3 * np.linalg.norm(goal[tongue] - xs[tongue], axis=1)).round(2).tolist()}
+    return TargetTrajectory(t, pos, names, parts, weights), info
+
+
+def predefined_controls(scn: InverseScenario, controls: ControlMap, index: dict,
+                        actuator_id: dict[str, int]) -> dict[str, float]:
+    """The scenario's [activations] expressed as control levels (for the predefined-vs-estimated plot).
+
+    A name maps to every control that shares actuators with it (``GGM`` -> ``GGM``; with split
+    controls ``VERT`` -> ``VERTA``, ``VERTM``, ``VERTP``). Names the model lacks are skipped.
+    """
+    out: dict[str, float] = {}
+    for name, level in scn.base.activations.items():
+        if name in index.get("exciters", {}):
+            acts = index["exciters"][name]
+        elif name in index.get("muscles", {}):
+            acts = index["muscles"][name]["actuators"]
+        else:
+            continue
+        rows = [actuator_id[a] for a in acts]
+        for j, cname in enumerate(controls.names):
+            if np.any(controls.E[rows, j] > 0):
+                out[cname] = max(out.get(cname, 0.0), float(level))
+    return out

@@ -1,0 +1,106 @@
+"""Fixtures for the inverse-tracking tests: a tiny synthetic flex model, the jaw_hyoid model, the full tongue.
+
+The synthetic model mirrors the tongue's realisation in miniature: a 5-node, 2-tet Stable Neo-Hookean
+flex (node 0 on the world body, the others world-child bodies with three slide joints and a site),
+four constant-force fibres (fixed-gain tendon actuators, tension 0.2 N x u) between vertex sites
+and world anchors, gravity, ``integrator="discrete"``, dt 5 ms.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+NODES = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.02, 0.0], [0.0, 0.0, 0.02], [0.02, 0.02, 0.02]])
+TETS = [[0, 1, 2, 3], [1, 2, 3, 4]]
+FIBRES = [("f0", "anchor_a", "n1"), ("f1", "anchor_b", "n2"), ("f2", "anchor_c", "n3"), ("f3", "anchor_d", "n4")]
+
+
+def synthetic_spec() -> mujoco.MjSpec:
+    spec = mujoco.MjSpec()
+    spec.compiler.degree = False
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
+    spec.option.timestep = 0.005
+    spec.option.gravity = [0.0, 0.0, -9.81]
+    for name, pos in (("anchor_a", [0.05, 0, 0]), ("anchor_b", [0, 0.05, 0]), ("anchor_c", [0, 0, 0.06]),
+                      ("anchor_d", [0.05, 0.05, 0.06])):
+        spec.worldbody.add_site(name=name, pos=pos)
+    vertbody, vert = ["world"], NODES[0].tolist()
+    for i in range(1, len(NODES)):
+        b = spec.worldbody.add_body(name=f"s{i}", pos=NODES[i].tolist())
+        b.explicitinertial = True
+        b.mass = 0.002
+        b.ipos = [0, 0, 0]
+        b.inertia = [1e-9] * 3
+        for ax, lab in zip(np.eye(3), "xyz"):
+            b.add_joint(name=f"s{i}_{lab}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax.tolist(), damping=0.04)
+        v = b.add_body(name=f"v{i}")
+        v.add_site(name=f"n{i}")
+        vertbody.append(f"v{i}")
+        vert += [0.0, 0.0, 0.0]
+    flex = spec.add_flex(name="blob", dim=3, radius=0.0005, vertbody=vertbody, vert=vert,
+                         elem=np.ravel(TETS).tolist(), young=5000.0, poisson=0.45, damping=0.01,
+                         contype=0, conaffinity=0)
+    flex.elastic3d = 1
+    for name, a, b in FIBRES:
+        t = spec.add_tendon(name=name)
+        t.wrap_site(a)
+        t.wrap_site(b)
+        act = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_TENDON)
+        act.dyntype = mujoco.mjtDyn.mjDYN_NONE
+        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        act.biastype = mujoco.mjtBias.mjBIAS_NONE
+        gp = np.zeros(10)
+        gp[0] = -0.2
+        act.gainprm = gp.tolist()
+        act.ctrlrange = [0.0, 1.0]
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    return spec
+
+
+def synthetic_index() -> dict:
+    """A model.json-like index for the synthetic model (muscles f0..f3; exciter 'pair' = f0 + f1)."""
+    muscles = {name: {"actuators": [name], "tendons": [name], "structure": "blob", "side": "mid",
+                      "fmax": 0.2, "law": "constant"} for name, _, _ in FIBRES}
+    return {"muscles": muscles, "exciters": {"pair": {"f0": 1.0, "f1": 1.0}}, "markers": {}}
+
+
+@pytest.fixture(scope="session")
+def synthetic():
+    """(model, index) of the synthetic flex model."""
+    return synthetic_spec().compile(), synthetic_index()
+
+
+@pytest.fixture(scope="session")
+def jaw_hyoid_folder(tmp_path_factory):
+    """The jaw_hyoid template exported once (nu 28 Peck muscles, no flex)."""
+    from converter.mjcf.export import write_model_folder
+    from converter.template import build_template
+
+    return write_model_folder(build_template("jaw_hyoid"), tmp_path_factory.mktemp("jh") / "model")
+
+
+@pytest.fixture(scope="session")
+def jaw_hyoid_handle(jaw_hyoid_folder):
+    from converter.mjcf.export import load_index, load_model
+    from converter.sim.forward import ModelHandle
+
+    return ModelHandle(load_model(jaw_hyoid_folder), load_index(jaw_hyoid_folder))
+
+
+@pytest.fixture(scope="session")
+def tongue_folder(tmp_path_factory):
+    """The jaw_hyoid_tongue template exported once (slow tests only)."""
+    from converter.mjcf.export import write_model_folder
+    from converter.template import build_template
+
+    return write_model_folder(build_template("jaw_hyoid_tongue"), tmp_path_factory.mktemp("jht") / "model")
+
+
+@pytest.fixture(scope="session")
+def tongue_handle(tongue_folder):
+    from converter.mjcf.export import load_index, load_model
+    from converter.sim.forward import ModelHandle
+
+    return ModelHandle(load_model(tongue_folder), load_index(tongue_folder))

@@ -1,0 +1,141 @@
+"""The affine map a -> next-step marker velocities against real MuJoCo steps.
+
+* Constant-force fibres (fixed-gain actuators): the map is affine, so the secant prediction must
+  match a real step for *random* activations within 1e-6 relative (issue 6 acceptance).
+* Peck muscles (jaw_hyoid): under ``discrete`` the map is curved (the muscle's length stiffness
+  u dF/dl enters the implicit metric), so the prediction is exact only at the linearisation point and
+  its error is second order in the change of activation; measured and bounded here.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from converter.inverse.controls import build_control_map
+from converter.inverse.linearize import FiniteDifferenceLinearizer
+from converter.sim.forward import ModelHandle
+
+
+def _warm(m: mujoco.MjModel, ctrl_fn, steps: int) -> mujoco.MjData:
+    d = mujoco.MjData(m)
+    for k in range(steps):
+        d.ctrl[:] = ctrl_fn(k)
+        mujoco.mj_step(m, d)
+    return d
+
+
+def _real_next(m, d, controls, a) -> tuple[np.ndarray, np.ndarray]:
+    """(next qvel, next marker velocity J(q_i) qvel_next) of a real mj_step from d's state."""
+    e = mujoco.MjData(m)
+    mujoco.mj_copyData(e, m, d)
+    e.ctrl[:] = controls.ctrl(a)
+    mujoco.mj_step(m, e)
+    return e.qvel.copy()
+
+
+def _rel(pred, real, base) -> float:
+    return float(np.linalg.norm(pred - real) / max(np.linalg.norm(real - base), 1e-300))
+
+
+@pytest.fixture(scope="module")
+def synth(synthetic):
+    m, index = synthetic
+    h = ModelHandle(m, index)
+    controls = build_control_map(index, h.actuator_id, m.nu, ["f0", "f1", "f2", "f3"])
+    sites = np.array([h.site_id[f"n{i}"] for i in range(1, 5)])
+    d = _warm(m, lambda k: 0.3 + 0.2 * np.sin(0.2 * k + np.arange(4)), 20)
+    return m, controls, sites, d
+
+
+@pytest.mark.parametrize("delta", [1e-3, 0.2])
+def test_constant_force_map_is_affine_for_random_activations(synth, delta):
+    m, controls, sites, d = synth
+    lin = FiniteDifferenceLinearizer(m, sites, controls, delta=delta)
+    work = mujoco.MjData(m)
+    mujoco.mj_copyData(work, m, d)
+    rng = np.random.default_rng(1)
+    a0 = rng.uniform(0, 1, controls.n)
+    amap = lin.linearize(work, a0)
+    J = lin.last_jacobian
+    worst = 0.0
+    for _ in range(10):
+        a = rng.uniform(0, 1, controls.n)
+        q = _real_next(m, d, controls, a)
+        worst = max(worst, _rel(amap.predict(a), J @ q, amap.v0), _rel(amap.predict_qvel(a), q, amap.qvel0))
+    assert worst < 1e-6, worst
+
+
+def test_linearizer_does_not_advance_and_base_point_is_the_real_step(synth):
+    m, controls, sites, d = synth
+    lin = FiniteDifferenceLinearizer(m, sites, controls, delta=0.05)
+    work = mujoco.MjData(m)
+    mujoco.mj_copyData(work, m, d)
+    a0 = np.full(controls.n, 0.4)
+    amap = lin.linearize(work, a0)
+    assert work.time == d.time and np.array_equal(work.qpos, d.qpos)
+    np.testing.assert_allclose(amap.qvel0, _real_next(m, d, controls, a0), rtol=0, atol=1e-14)
+    # finishing the step on the linearised data equals a plain mj_step
+    work.ctrl[:] = controls.ctrl(a0)
+    mujoco.mj_step2(m, work)
+    np.testing.assert_allclose(work.qvel, amap.qvel0, rtol=0, atol=1e-14)
+
+
+def test_threads_give_the_same_map(synth):
+    m, controls, sites, d = synth
+    a0 = np.full(controls.n, 0.2)
+    maps = []
+    for threads in (1, 2):
+        lin = FiniteDifferenceLinearizer(m, sites, controls, delta=0.1, threads=threads)
+        work = mujoco.MjData(m)
+        mujoco.mj_copyData(work, m, d)
+        maps.append(lin.linearize(work, a0))
+        lin.close()
+    np.testing.assert_array_equal(maps[0].H, maps[1].H)
+
+
+def test_bound_side_secant_stays_inside_the_box(synth):
+    """A control at 1 is differenced downwards (no clamping), and the map is still exact."""
+    m, controls, sites, d = synth
+    lin = FiniteDifferenceLinearizer(m, sites, controls, delta=0.3)
+    work = mujoco.MjData(m)
+    mujoco.mj_copyData(work, m, d)
+    a0 = np.array([1.0, 0.0, 0.9, 0.5])
+    amap = lin.linearize(work, a0)
+    a = np.array([0.2, 0.7, 0.1, 1.0])
+    q = _real_next(m, d, controls, a)
+    assert _rel(amap.predict_qvel(a), q, amap.qvel0) < 1e-6
+
+
+@pytest.fixture(scope="module")
+def jaw(jaw_hyoid_handle):
+    h = jaw_hyoid_handle
+    m = h.model
+    controls = build_control_map(h.index, h.actuator_id, m.nu, None, bilateral=True)
+    sites = np.array([h.site_id[s] for s in ("marker_lowerincisor", "marker_ltmj", "marker_hyoidCom")])
+    j_ad, j_pd = controls.names.index("bi_ad"), controls.names.index("bi_pd")
+    a_open = np.zeros(controls.n)
+    a_open[[j_ad, j_pd]] = 0.15
+    d = _warm(m, lambda k: controls.ctrl(a_open * min(1.0, k / 10)), 30)
+    return m, controls, sites, d, a_open
+
+
+def test_peck_map_is_exact_at_the_linearisation_point_and_second_order_away(jaw):
+    """Re-linearised case: error of the predicted change relative to the change, for |da| = eps."""
+    m, controls, sites, d, a0 = jaw
+    lin = FiniteDifferenceLinearizer(m, sites, controls, delta=1e-4)
+    work = mujoco.MjData(m)
+    mujoco.mj_copyData(work, m, d)
+    amap = lin.linearize(work, a0)
+    np.testing.assert_allclose(amap.qvel0, _real_next(m, d, controls, a0), rtol=0, atol=1e-13)
+    rng = np.random.default_rng(3)
+    direction = rng.uniform(0, 1, controls.n)
+    direction /= np.abs(direction).max()
+    errs = {}
+    for eps in (0.1, 0.01, 0.001):
+        a = np.clip(a0 + eps * direction, 0, 1)
+        errs[eps] = _rel(amap.predict_qvel(a), _real_next(m, d, controls, a), amap.qvel0)
+    # measured (mujoco 4.0.1): ~1e-1 at 0.1, ~1e-2 at 0.01, ~1e-3 at 0.001 -> error/change ~ eps
+    assert errs[0.001] < 5e-3, errs
+    assert errs[0.001] < 0.3 * errs[0.1], errs

@@ -1,0 +1,106 @@
+"""The exported model folder: layout, reload, names in model.json, exact attachments, rigid setup."""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from converter.mjcf.export import load_index, load_model, write_model_folder
+from converter.template.jaw_hyoid import apply
+
+
+def test_folder_layout_and_reload(jht_folder):
+    for name in ("model.xml", "scene.xml", "model.mjb", "model.json", "README.md", "assets/jaw.obj"):
+        assert (jht_folder / name).is_file(), name
+    exact = load_model(jht_folder)
+    plain = mujoco.MjModel.from_xml_path(str(jht_folder / "model.xml"))
+    binary = mujoco.MjModel.from_binary_path(str(jht_folder / "model.mjb"))
+    meta = load_index(jht_folder)
+    assert (plain.nq, plain.nv, plain.nu) == (exact.nq, exact.nv, exact.nu) == (meta["nq"], meta["nv"], meta["nu"])
+    assert (binary.nq, binary.nv, binary.nu) == (exact.nq, exact.nv, exact.nu)
+    scene = mujoco.MjModel.from_xml_path(str(jht_folder / "scene.xml"))
+    assert scene.nu == exact.nu
+    readme = (jht_folder / "README.md").read_text()
+    assert "Buchaillard" in readme and "Badin" in readme
+
+
+def test_model_json_names_resolve(jht_folder):
+    m = load_model(jht_folder)
+    meta = load_index(jht_folder)
+    for muscle in meta["muscles"].values():
+        for a in muscle["actuators"]:
+            assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) >= 0
+        for t in muscle["tendons"]:
+            assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, t) >= 0
+    for group in meta["exciters"].values():
+        for a in group:
+            assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) >= 0
+    for site in meta["markers"].values():
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site) >= 0
+    for site in meta["flexes"]["tongue"]["node_sites"].values():
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site) >= 0
+    assert set(meta["exciters"]["bi_ad"]) == {"lad", "rad"}
+    assert len(meta["exciters"]["GGP"]) == 2 * 128  # one actuator per GGP fibre segment, both sides
+
+
+def test_rest_state_matches_template(jht_folder, jht_template):
+    m = load_model(jht_folder)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    tongue = jht_template.soft["tongue"]
+    meta = load_index(jht_folder)
+    verts = np.array(meta["flexes"]["tongue"]["vertex_nodes"])
+    assert np.abs(d.flexvert_xpos - tongue.nodes[verts]).max() < 2e-6  # XML stores 6-9 digits
+    jaw = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "jaw")
+    T = jht_template.rigid["jaw"].pose
+    np.testing.assert_allclose(d.xpos[jaw], T[:3, 3], atol=1e-6)
+    assert m.body_mass[jaw] == pytest.approx(jht_template.rigid["jaw"].mass, rel=1e-5)
+
+
+def test_attached_vertices_move_exactly_with_the_jaw(jht_folder, jht_template):
+    m = load_model(jht_folder)
+    d = mujoco.MjData(m)
+    meta = load_index(jht_folder)
+    hinge = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "jaw_hinge")
+    d.qpos[m.jnt_qposadr[hinge]] = -0.2  # open the jaw by 0.2 rad
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_flex(m, d)
+    jaw = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "jaw")
+    R, p = d.xmat[jaw].reshape(3, 3), d.xpos[jaw]
+    att = jht_template.attachments["tongue_jaw"]
+    verts = {n: i for i, n in enumerate(meta["flexes"]["tongue"]["vertex_nodes"])}
+    world = att.local @ R.T + p
+    got = d.flexvert_xpos[[verts[int(n)] for n in att.nodes]]
+    assert np.abs(got - world).max() < 1e-6  # exact up to the 6 significant digits MJCF stores
+    moved = np.linalg.norm(got - jht_template.soft["tongue"].nodes[att.nodes], axis=1)
+    assert moved.min() > 1e-3  # they did move with the jaw
+
+
+def test_tmj_equality_and_hyoid_spring(jht_folder, jht_template):
+    m = load_model(jht_folder)
+    meta = load_index(jht_folder)
+    eq = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "tmj_guide")
+    coef = m.eq_data[eq][:5]
+    a1, a2, a3 = meta["tmj"]["guides"][0]["coefficients"]
+    np.testing.assert_allclose(coef, [0, -a1, a2, -a3, 0], rtol=1e-5)
+    j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hyoid_x")
+    assert m.jnt_stiffness[j] == pytest.approx(1760.0)
+    rot = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hyoid_rotation")
+    assert m.jnt_stiffness[rot] == pytest.approx(0.04123, rel=1e-3)
+
+
+def test_rewrite_is_atomic(jht_template, tmp_path):
+    out = tmp_path / "model"
+    out.mkdir()
+    (out / "stale.txt").write_text("old")
+    from converter.template import build_template
+
+    small = build_template("jaw_hyoid")
+    write_model_folder(small, out)
+    assert not (out / "stale.txt").exists() and (out / "model.xml").is_file()
+    assert not any(p.name.startswith(".model.tmp") for p in tmp_path.iterdir())
+    meta = json.loads((out / "model.json").read_text())
+    assert meta["template"] == "jaw_hyoid" and meta["nu"] == 28

@@ -1,0 +1,65 @@
+"""Forward runs: settling under gravity, the vowel /a/, scenario validation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from converter.errors import InputError
+from converter.mjcf.export import load_index, load_model
+from converter.sim.forward import ModelHandle, inverted_tets, simulate, summary
+from converter.sim.scenario import ActivationProgram, Protocol, compile_program, load_scenario
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+
+
+@pytest.fixture(scope="module")
+def handle(jht_folder):
+    return ModelHandle(load_model(jht_folder), load_index(jht_folder))
+
+
+def test_settles_under_gravity_without_drift(handle):
+    program = ActivationProgram(Protocol(0.0, 0.0, 0.5), np.zeros(handle.model.nu), {}, [])
+    traj = simulate(handle, program)
+    speed = np.linalg.norm(traj.flexvert_xpos[-1] - traj.flexvert_xpos[-2], axis=1) / handle.model.opt.timestep
+    assert speed.max() < 2e-3  # m/s: at rest after 0.5 s
+    sag = traj.flexvert_xpos[-1] - traj.flexvert_xpos[0]
+    assert 0.5e-3 < np.abs(sag).max() < 10e-3  # it does sag, by millimetres
+    assert inverted_tets(handle.model, traj.flexvert_xpos[-1]) == 0
+    drift = np.linalg.norm(traj.flexvert_xpos[-1] - traj.flexvert_xpos[-11], axis=1).max()
+    assert drift < 1e-4  # less than 0.1 mm over the last 50 ms
+
+
+def test_vowel_a_opens_jaw_and_lowers_dorsum(handle):
+    scenario = load_scenario(SCENARIOS / "vowel_a.toml")
+    program = compile_program(scenario, handle.index, handle.actuator_id, handle.model.nu)
+    assert program.dropped == ["SteH"]
+    traj = simulate(handle, program)
+    out = summary(handle, traj, program)
+    assert out["stable"] and out["inverted_tets"] == 0
+    assert out["incisor_displacement_m"][2] < -3e-3  # incisor moves down by more than 3 mm
+    assert out["tongue_dorsum_displacement_m"][2] < -1e-3  # dorsum lowered
+    assert out["condyle_guide_error_max_m"] < 0.5e-3
+
+
+def test_scenario_validation(tmp_path, handle):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[activations]\nGGX = 0.1\n")
+    with pytest.raises(InputError, match="GGX"):
+        compile_program(load_scenario(bad), handle.index, handle.actuator_id, handle.model.nu)
+    bad.write_text("[activations]\nGGP = 1.5\n")
+    with pytest.raises(InputError, match=r"\[0, 1\]"):
+        load_scenario(bad)
+    bad.write_text("[protocol]\nsettle = 0.3\nramp_end = 0.1\n")
+    with pytest.raises(InputError, match="settle"):
+        load_scenario(bad)
+    with pytest.raises(InputError, match="not found"):
+        load_scenario(tmp_path / "missing.toml")
+
+
+def test_protocol_ramp():
+    p = Protocol(0.1, 0.3, 0.4)
+    assert p.scale(0.05) == 0.0 and p.scale(0.2) == pytest.approx(0.5) and p.scale(0.35) == 1.0
