@@ -47,15 +47,23 @@ def cmd_template_report(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from converter.mjcf.export import write_model_folder
+    from converter.sim.cli import print_summary, run_scenario
     from converter.template import build_template
     from converter.template.report import format_report, template_report
 
     t0 = time.perf_counter()
-    template = build_template("frank")
-    report = template_report(template)
-    print(format_report(report))
-    print(f"\nBuilt the template in {time.perf_counter() - t0:.1f} s.")
-    return 0
+    print(format_report(template_report(build_template("frank"))))
+    print(f"\nBuilt the FRANK template in {time.perf_counter() - t0:.1f} s.\n")
+    out = Path(args.out)
+    model = write_model_folder(build_template("jaw_hyoid_tongue"), out / "jaw_hyoid_tongue")
+    print(f"Exported the jaw-hyoid-tongue model to {model}/ (open scene.xml in MuJoCo's viewer).")
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "vowel_a.toml"
+    result = run_scenario(scenario, model, out / "vowel_a")
+    print_summary(result, out / "vowel_a")
+    return 0 if result["stable"] else 1
 
 
 def cmd_data_check(args: argparse.Namespace) -> int:
@@ -74,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"frankmj {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("demo", help="build the default template and print its report (start here)")
+    p = sub.add_parser("demo", help="start here: template report, export a model, simulate the vowel /a/")
+    p.add_argument("--out", default="frankmj-demo", help="output folder (default ./frankmj-demo)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("template", help="inspect the FRANK template")

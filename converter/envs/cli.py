@@ -56,7 +56,7 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     video = None
     if args.video:
         w, h = _size(args.video_size)
-        video = VideoSpec(w, h, args.video_fps, args.camera)
+        video = VideoSpec(w, h, args.video_fps, args.camera, args.video_tendons)
     cfg = RolloutConfig(model_dir=args.model_dir, task=args.task, out_dir=args.out, policy=policy,
                         policy_file=policy_file, episodes=args.episodes, seed=args.seed, workers=args.workers,
                         task_kwargs=task_kwargs, environment_kwargs=env_kwargs, video=video)
@@ -96,6 +96,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--video", action="store_true", help="write episode_<i>.mp4 (offscreen; MUJOCO_GL=egl)")
     p.add_argument("--video-size", default="320x240", help="WIDTHxHEIGHT, even numbers (default 320x240)")
     p.add_argument("--video-fps", type=float, default=50.0, help="frames per second of simulated time (default 50)")
+    p.add_argument("--video-tendons", action="store_true", help="draw the muscle tendons (slow in software GL)")
     p.add_argument("--camera", default="midsagittal", help="camera name (default midsagittal)")
     p.add_argument("--json", action="store_true", help="print summary.json (and no progress bar)")
     p.set_defaults(func=cmd_rollout)

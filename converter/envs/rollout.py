@@ -30,12 +30,17 @@ from converter.errors import InputError
 
 @dataclass(frozen=True)
 class VideoSpec:
-    """Video settings: size in pixels (even numbers), frame rate (Hz), camera name."""
+    """Video settings: size in pixels (even numbers), frame rate (Hz), camera name.
+
+    Muscle tendons are hidden unless ``tendons``: drawn as capsules they cost ~0.3 s per frame with
+    software OpenGL (llvmpipe) on the jaw-hyoid model, against ~45 ms for bones and markers.
+    """
 
     width: int = 320
     height: int = 240
     fps: float = 50.0
     camera: str = "midsagittal"
+    tendons: bool = False
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0 or self.width % 2 or self.height % 2:
@@ -77,6 +82,7 @@ class _VideoRecorder:
         self.option = mujoco.MjvOption()
         self.option.geomgroup[:] = [1, 1, 1, 0, 0, 0]  # hide contact stops and vertex sites
         self.option.sitegroup[:] = [0, 0, 1, 0, 0, 0]  # markers only
+        self.option.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = int(spec.tendons)
         self.stride = max(1, int(round(1.0 / (spec.fps * env.control_timestep()))))
         self.fps = 1.0 / (self.stride * env.control_timestep())
         self.frames: list[np.ndarray] = []

@@ -122,6 +122,22 @@ def load_inverse_scenario(path: str | Path) -> InverseScenario:
     )
 
 
+def site_positions(model: mujoco.MjModel, qpos: np.ndarray, site_ids: np.ndarray) -> np.ndarray:
+    """(F, n, 3) site positions (m) at each recorded ``qpos`` frame.
+
+    Recomputed from qpos because ``Trajectory.site_xpos`` of :func:`converter.sim.forward.simulate`
+    holds, for frames after the first, the kinematics ``mj_step`` computed *before* integrating,
+    i.e. the positions of the previous frame.
+    """
+    d = mujoco.MjData(model)
+    out = np.empty((len(qpos), len(site_ids), 3))
+    for k, q in enumerate(qpos):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(model, d)
+        out[k] = d.site_xpos[site_ids]
+    return out
+
+
 def resolve_markers(spec: dict[str, object], model: mujoco.MjModel, index: dict,
                     site_id: dict[str, int]) -> tuple[list[str], list[str]]:
     """(site names, part labels) of the ``[targets]`` marker lists."""
@@ -170,7 +186,7 @@ def make_targets(scn: InverseScenario, handle, *, progress=None) -> tuple[Target
         if not np.isfinite(traj.qpos).all():
             raise InputError("the forward run that generates the targets went unstable")
         info = {"forward_program": program, "forward_ctrl": traj.ctrl, "forward_time": traj.time}
-        return TargetTrajectory(traj.time, traj.site_xpos[:, ids], names, parts, weights), info
+        return TargetTrajectory(traj.time, site_positions(m, traj.qpos, ids), names, parts, weights), info
     # palate: tongue markers rise vertically to the maxilla, the others stay at their t = 0 positions
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)

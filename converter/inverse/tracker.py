@@ -152,9 +152,14 @@ def solve_box_qp(P: np.ndarray, q: np.ndarray, solver: str, x0: np.ndarray | Non
         return res.x if res.success else None
     import qpsolvers
 
-    kwargs = {"initvals": x0} if (x0 is not None and solver == "osqp") else {}
+    kwargs: dict = {}
     if solver == "osqp":
-        kwargs.update(eps_abs=1e-9, eps_rel=1e-9, max_iter=20000, polish=True)
+        from scipy import sparse
+
+        P = sparse.csc_matrix(P)
+        kwargs.update(eps_abs=1e-9, eps_rel=1e-9, max_iter=20000, polishing=True, raise_error=False)
+        if x0 is not None:
+            kwargs["initvals"] = x0
     x = qpsolvers.solve_qp(P, q, lb=lb, ub=ub, solver=solver, **kwargs)
     return None if x is None else np.clip(x, 0.0, 1.0)
 

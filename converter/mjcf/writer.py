@@ -58,6 +58,7 @@ VERTEX_SITE = "{part}_n{node}"
 VERTEX_BODY = "{part}_v{node}"
 NODE_BODY = "{part}_s{node}"
 CONTACT_STOP = 4  # contype/conaffinity bit for the bite stops
+_AXES = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
 
 
 @dataclass
@@ -235,18 +236,19 @@ def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts
             # A node body carries the lumped mass and three world-axis slides whose damping realises
             # mass-proportional Rayleigh damping (alpha m); the flex vertex is its jointless child,
             # because MuJoCo refuses joint damping on a flex vertex body itself.
+            # (Names are assigned after creation: MjSpec's add_* with a name argument checks it
+            # against every element, which is quadratic for the face's ~50k elements.)
             mass = max(float(masses[n]), 1e-7)
-            node_body = spec.worldbody.add_body(name=NODE_BODY.format(part=part.name, node=n), pos=nodes[n].tolist())
-            node_body.explicitinertial = True
-            node_body.mass = mass
-            node_body.ipos = [0.0, 0.0, 0.0]
-            node_body.inertia = [mass * 1e-6] * 3
-            for ax, label in zip(np.eye(3), "xyz"):
-                node_body.add_joint(name=f"{node_body.name}_{label}", type=mujoco.mjtJoint.mjJNT_SLIDE,
-                                    axis=ax.tolist(), damping=part.material.rayleigh_alpha * mass)
+            node_body = spec.worldbody.add_body(pos=nodes[n].tolist(), explicitinertial=True, mass=mass,
+                                                ipos=[0.0, 0.0, 0.0], inertia=[mass * 1e-6] * 3)
+            node_body.name = NODE_BODY.format(part=part.name, node=n)
+            for ax, label in zip(_AXES, "xyz"):
+                j = node_body.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax, damping=part.material.rayleigh_alpha * mass)
+                j.name = f"{node_body.name}_{label}"
             name = VERTEX_BODY.format(part=part.name, node=n)
-            b = node_body.add_body(name=name)
-            b.add_site(name=VERTEX_SITE.format(part=part.name, node=n))
+            b = node_body.add_body()
+            b.name = name
+            b.add_site().name = VERTEX_SITE.format(part=part.name, node=n)
             owner[n] = (name, np.zeros(3))
         vertbody.append(owner[n][0])
         vert.extend(owner[n][1].tolist())

@@ -89,5 +89,7 @@ def surface_distance(vertices: FloatArray, faces: IntArray, target: TriangleMesh
     tv = target.vertices
     if len(tv) > back_samples:
         tv = tv[np.random.default_rng(0).choice(len(tv), back_samples, replace=False)]
-    back = TriangleMeshIndex(vertices, faces, k=4).query(tv).distance * 1e3
+    remap = np.full(len(vertices), -1)
+    remap[used] = np.arange(len(used))
+    back = TriangleMeshIndex(vertices[used], remap[faces], k=4).query(tv).distance * 1e3
     return SurfaceDistance(float(d.mean()), float(d.std()), float(d.max()), float(back.mean()), float(back.max()))

@@ -135,7 +135,7 @@ def align_principal_axes(
     source: FloatArray,
     source_faces: IntArray,
     target: TriangleMeshIndex,
-    icp_iterations: int = 30,
+    icp_iterations: int = 8,
 ) -> IcpResult:
     """Similarity taking a source surface onto a target surface from scratch.
 
@@ -147,8 +147,8 @@ def align_principal_axes(
     rs = np.sqrt(np.mean(np.sum((source - cs) ** 2, axis=1)))
     rt = np.sqrt(np.mean(np.sum((target.vertices - ct) ** 2, axis=1)))
     rng = np.random.default_rng(0)
-    sub = source[rng.choice(len(source), min(len(source), 1500), replace=False)]
-    tsub = target.vertices[rng.choice(len(target.vertices), min(len(target.vertices), 1500), replace=False)]
+    sub = source[rng.choice(len(source), min(len(source), 500), replace=False)]
+    tsub = target.vertices[rng.choice(len(target.vertices), min(len(target.vertices), 500), replace=False)]
     best: tuple[float, Similarity] | None = None
     for m in _proper_axis_maps():
         rot = axt @ m @ axs.T
@@ -160,4 +160,4 @@ def align_principal_axes(
         if best is None or score < best[0]:
             best = (score, res.transform)
     assert best is not None
-    return icp(source, target, init=best[1], scale=True, max_iterations=100, tol=1e-9)
+    return icp(source, target, init=best[1], scale=True, max_iterations=60, tol=1e-7)

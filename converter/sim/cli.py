@@ -24,24 +24,29 @@ def _progress(total: float):
     return update, bar
 
 
-def cmd_simulate(args: argparse.Namespace) -> int:
+def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: str | Path,
+                 render: bool = True) -> dict:
+    """Run one scenario headless and write ``trajectory.npz``, ``summary.json`` and end-posture PNGs.
+
+    Without ``model_dir`` the scenario's template is exported to a temporary folder first.
+    """
     from converter.mjcf.export import load_index, load_model, write_model_folder
     from converter.sim.forward import ModelHandle, simulate, summary
     from converter.sim.render import render_state
     from converter.sim.scenario import compile_program, load_scenario
 
-    scenario = load_scenario(args.scenario)
-    out = Path(args.out)
+    scenario = load_scenario(scenario_path)
+    out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out} exists and is not a directory")
-    model_dir = Path(args.model) if args.model else None
-    tmp = None
-    if model_dir is None:
-        from converter.template import build_template
+    with tempfile.TemporaryDirectory(prefix="frankmj-model-") as tmp:
+        if model_dir is None:
+            from converter.template import build_template
 
-        tmp = tempfile.TemporaryDirectory(prefix="frankmj-model-")
-        model_dir = write_model_folder(build_template(scenario.template), Path(tmp.name) / "model")
-    handle = ModelHandle(load_model(model_dir), load_index(model_dir))
+            folder = write_model_folder(build_template(scenario.template), Path(tmp) / "model")
+        else:
+            folder = Path(model_dir)
+        handle = ModelHandle(load_model(folder), load_index(folder))
     program = compile_program(scenario, handle.index, handle.actuator_id, handle.model.nu)
     update, bar = _progress(scenario.protocol.end)
     try:
@@ -53,22 +58,31 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     partial = out / "trajectory.part.npz"
     traj.save(partial)
     os.replace(partial, out / "trajectory.npz")  # atomic: never a half-written trajectory
-    if not args.no_render:
+    if render:
         result["images"] = [str(p) for p in render_state(handle.model, traj.qpos[-1], out, "end")]
     result["scenario"] = scenario.name
-    result["model"] = str(model_dir) if args.model else f"template {scenario.template} (exported to a temporary folder)"
+    result["model"] = str(model_dir) if model_dir else f"template {scenario.template} (exported to a temporary folder)"
     (out / "summary.json").write_text(json.dumps(result, indent=2), encoding="utf-8")
+    return result
+
+
+def print_summary(result: dict, out: str | Path) -> None:
+    print(f"{result['scenario']}: stable={result['stable']} t_end={result['t_end']:.3f} s wall={result['wall_s']:.1f} s "
+          f"(x{result['realtime_factor']:.2f} real time); inverted tets {result['inverted_tets']}")
+    for k in ("incisor_displacement_m", "tongue_dorsum_displacement_m"):
+        if k in result:
+            print(f"  {k[:-2]}: {[round(v * 1e3, 2) for v in result[k]]} mm (x posterior, y right, z up)")
+    if result.get("dropped_absent_muscles"):
+        print(f"  not in this model, dropped: {', '.join(result['dropped_absent_muscles'])}")
+    print(f"  wrote {out}/trajectory.npz, summary.json" + (", " + ", ".join(Path(p).name for p in result["images"]) if result.get("images") else ""))
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    result = run_scenario(args.scenario, args.model, args.out, render=not args.no_render)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print(f"{scenario.name}: stable={result['stable']} t_end={result['t_end']:.3f} s wall={result['wall_s']:.1f} s "
-              f"(x{result['realtime_factor']:.2f} real time); inverted tets {result['inverted_tets']}")
-        for k in ("incisor_displacement_m", "tongue_dorsum_displacement_m"):
-            if k in result:
-                print(f"  {k}: {[round(v * 1e3, 2) for v in result[k]]} mm")
-        print(f"  wrote {out}/trajectory.npz, summary.json" + (", end_*.png" if not args.no_render else ""))
-    if tmp is not None:
-        tmp.cleanup()
+        print_summary(result, args.out)
     return 0 if result["stable"] else 1
 
 

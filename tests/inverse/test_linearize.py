@@ -136,6 +136,7 @@ def test_peck_map_is_exact_at_the_linearisation_point_and_second_order_away(jaw)
     for eps in (0.1, 0.01, 0.001):
         a = np.clip(a0 + eps * direction, 0, 1)
         errs[eps] = _rel(amap.predict_qvel(a), _real_next(m, d, controls, a), amap.qvel0)
+    print("peck relative error of the predicted change", errs)
     # measured (mujoco 4.0.1): ~1e-1 at 0.1, ~1e-2 at 0.01, ~1e-3 at 0.001 -> error/change ~ eps
     assert errs[0.001] < 5e-3, errs
     assert errs[0.001] < 0.3 * errs[0.1], errs

@@ -1,0 +1,1 @@
+"""Baselines the SPFFD is measured against: diffeomorphic FFD, Mesh-Match-and-Repair, and peers."""

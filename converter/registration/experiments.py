@@ -1,0 +1,299 @@
+"""The thesis's experiments: synthetic §3.1.5 (Figs. 3.6-3.8) and real FE registration (§3.2.6, Table 3.2).
+
+Outputs go to a user-chosen folder; nothing derived from the ArtiSynth data is stored elsewhere.
+Distances are reported in mm, mean ratios as fractions (thesis tables use %).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from converter.data import fetch
+from converter.errors import FormatError, InputError
+from converter.registration.baselines.mmrep import mmrep
+from converter.registration.baselines.peers import cpd, cpd_available, nricp
+from converter.registration.elements import FloatArray, IntArray, boundary_faces
+from converter.registration.meshes import Component, TriangleSurface
+from converter.registration.metrics import element_etas, surface_distance, triangle_flips, volume_quality
+from converter.registration.pipeline import Established, establish_pairs
+from converter.registration.proximity import TriangleMeshIndex
+from converter.registration.quality_control import QualityControlConfig
+from converter.registration.report import format_table, plot_configurations, plot_curves, write_csv, write_json
+from converter.registration.rigid import align_principal_axes
+from converter.registration.shapes import box_surface, cylinder_surface, hex_block, hex_to_tets, orient_tets, sphere_surface
+from converter.registration.spffd import FfdConfig, diffeomorphic_config, transfer
+from converter.registration.timing import ProgressFn, no_progress
+
+# ----------------------------------------------------------------------------------------------
+# synthetic experiment (§3.1.5)
+
+SYNTHETIC_SPFFD = FfdConfig(w_reg=0.05, max_levels=4, max_iterations=300, run_all_iterations=True, quality=QualityControlConfig(weight=0.05))
+SYNTHETIC_DIFFEO = diffeomorphic_config(w_reg=0.05, max_levels=4, max_iterations=300, run_all_iterations=True)
+
+
+def synthetic_scene() -> list[Component]:
+    """A 40 mm box surface (the only reference component) with a 25 mm-radius sphere as target,
+    and below it a hex block, a tet block, a cylinder surface and a ball surface (metres)."""
+    vb, fb = box_surface((0.04, 0.04, 0.04), (8, 8, 8), (-0.02, -0.02, 0.0))
+    vs, fs = sphere_surface(0.025, (0.0, 0.0, 0.02), 4)
+    hn, hh = hex_block((0.026, 0.036, 0.012), (6, 8, 3), (-0.03, -0.018, -0.02))
+    tn, th = hex_block((0.026, 0.036, 0.012), (5, 7, 2), (0.004, -0.018, -0.02))
+    cv, cf = cylinder_surface(0.006, 0.012, (-0.015, 0.0, -0.032), 16)
+    sv, sf = sphere_surface(0.007, (0.015, 0.0, -0.032), 2)
+    return [
+        Component("box", vb, triangles=fb, target=TriangleSurface(vs, fs)),
+        Component("hex_block", hn, cells={"hex": hh}),
+        Component("tet_block", tn, cells={"tet": orient_tets(tn, hex_to_tets(th))}),
+        Component("cylinder", cv, triangles=cf),
+        Component("ball", sv, triangles=sf),
+    ]
+
+
+@dataclass
+class _SyntheticMonitor:
+    components: list[Component]
+    target: TriangleMeshIndex
+
+    def __call__(self, pos: dict[str, FloatArray]) -> dict[str, float]:
+        rc = [c for c in self.components if c.target is not None]
+        sc = [c for c in self.components if c.target is None]
+        d = np.concatenate([self.target.query(pos[c.name]).distance for c in rc]) * 1e3
+        eta = np.concatenate([element_etas(pos[c.name], c.triangles, c.cells) for c in sc])
+        rc_eta = np.concatenate([element_etas(pos[c.name], c.triangles, c.cells) for c in rc])
+        inverted = sum(volume_quality(pos[c.name], c.cells).inverted or 0 for c in sc if c.cells)
+        return {
+            "err_mean_mm": float(d.mean()),
+            "err_max_mm": float(d.max()),
+            "eta_mean": float(eta.mean()),
+            "eta_min": float(eta.min()),
+            "rc_eta_min": float(rc_eta.min()),
+            "inverted": float(inverted),
+        }
+
+
+def _final(record: dict[str, float], wall: float) -> dict[str, float | int]:
+    return {
+        "err_mean_mm": record["err_mean_mm"],
+        "err_max_mm": record["err_max_mm"],
+        "eta_mean": record["eta_mean"],
+        "eta_min": record["eta_min"],
+        "inverted": int(record["inverted"]),
+        "rc_eta_min": record["rc_eta_min"],
+        "wall_s": wall,
+    }
+
+
+def _surfaces(components: list[Component], pos: dict[str, FloatArray]) -> dict[str, tuple[FloatArray, IntArray]]:
+    return {c.name: (pos[c.name], c.surface_triangles) for c in components}
+
+
+def run_synthetic(out: Path, iterations: int = 300, progress: ProgressFn = no_progress) -> dict[str, object]:
+    """Run SPFFD, diffeomorphic FFD and MMRep on :func:`synthetic_scene`; write CSV/PNG/JSON to ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    comps = synthetic_scene()
+    target = comps[0].target
+    assert target is not None
+    monitor = _SyntheticMonitor(comps, TriangleMeshIndex(target.vertices, target.faces))
+    template = monitor({c.name: c.nodes for c in comps})
+    t0 = time.perf_counter()
+    est = establish_pairs(comps, progress=progress)
+    t_est = time.perf_counter() - t0
+    results: dict[str, object] = {"template": {k: template[k] for k in ("eta_mean", "eta_min", "rc_eta_min")}, "establish_s": t_est}
+    curves: dict[str, list[dict[str, float]]] = {}
+    finals: dict[str, dict[str, FloatArray]] = {}
+    for name, cfg in (("spffd", SYNTHETIC_SPFFD), ("diffeomorphic", SYNTHETIC_DIFFEO)):
+        cfg = replace(cfg, max_iterations=iterations)
+        t0 = time.perf_counter()
+        res = transfer(comps, est.pairs, cfg, monitor=monitor, progress=lambda s, d, t, n=name: progress(f"{n}", d, t))
+        wall = time.perf_counter() - t0
+        curves[name] = res.history
+        finals[name] = res.positions
+        results[name] = {**_final(res.history[-1], wall), "levels": [lv.__dict__ for lv in res.levels]}
+    t0 = time.perf_counter()
+    mm = mmrep(comps, est.surfaces)
+    results["mmrep"] = _final(monitor(mm), time.perf_counter() - t0)
+    rows = [{"method": m, **h} for m, hist in curves.items() for h in hist]
+    write_csv(out / "synthetic_curves.csv", rows)
+    plot_curves(out / "synthetic_error.png", curves, [("err_mean_mm", "Error_mean (mm)"), ("err_max_mm", "Error_max (mm)")], "Registration error (Fig. 3.7)")
+    plot_curves(out / "synthetic_quality.png", curves, [("eta_mean", "eta_mean"), ("eta_min", "eta_min")], "Mesh quality of the source meshes (Fig. 3.8)")
+    colors = {"box": "tab:red"}
+    plot_configurations(
+        out / "synthetic_configurations.png",
+        {"initial": _surfaces(comps, {c.name: c.nodes for c in comps}), "SPFFD": _surfaces(comps, finals["spffd"]), "diffeomorphic FFD": _surfaces(comps, finals["diffeomorphic"])},
+        (target.vertices, target.faces),
+        colors,
+    )
+    write_json(out / "synthetic.json", results)
+    return results
+
+
+SYNTHETIC_COLUMNS = [
+    ("method", "method", ""), ("err_mean_mm", "err_mean(mm)", ".3f"), ("err_max_mm", "err_max(mm)", ".3f"),
+    ("eta_mean", "eta_mean", ".3f"), ("eta_min", "eta_min", ".3f"), ("inverted", "inverted", "d"), ("wall_s", "wall(s)", ".1f"),
+]
+
+
+def synthetic_table(results: dict[str, object]) -> str:
+    rows = [{"method": "template", **results["template"]}]  # type: ignore[dict-item]
+    rows += [{"method": m, **results[m]} for m in ("spffd", "diffeomorphic", "mmrep")]  # type: ignore[dict-item]
+    return format_table(rows, SYNTHETIC_COLUMNS)
+
+
+# ----------------------------------------------------------------------------------------------
+# real geometry (§3.2.6)
+
+REAL_SPFFD = FfdConfig(w_reg=0.02, max_levels=5, max_iterations=200, quality=QualityControlConfig(weight=0.2))
+STOP_D_MEAN_MM = 0.45
+
+
+def _read_rows(path: Path, columns: int, dtype: type) -> np.ndarray:
+    try:
+        data = np.loadtxt(path, dtype=dtype, ndmin=2)
+    except ValueError as exc:
+        raise FormatError(path, f"cannot parse numeric table: {exc}") from None
+    if data.shape[1] < columns:
+        raise FormatError(path, f"expected at least {columns} columns, found {data.shape[1]}")
+    return data
+
+
+def load_template_tongue() -> tuple[FloatArray, IntArray]:
+    """Template tongue hex mesh: nodes (946, 3) m (Badin frame, rest posture) and hexes (740, 8).
+
+    Uses ``converter.template`` when available; otherwise (FALLBACK until the template package
+    lands) reads ``jawTongue/geometry/tongue_rest_il01.txt`` (mm) and ``tongue3d/geometry/tongue.elem``.
+    Hexes are reordered to the VTK convention if the file's are negatively oriented.
+    """
+    try:
+        from converter.template import build_template  # type: ignore[attr-defined]
+
+        tongue = build_template().soft["tongue"]
+        nodes = np.asarray(tongue.nodes, dtype=float)[:946]
+        hexes = np.asarray(tongue.cells["hex"], dtype=np.int64)
+        return nodes, hexes
+    except ImportError:
+        pass
+    rest_path = fetch("jawTongue/geometry/tongue_rest_il01.txt")
+    elem_path = fetch("tongue3d/geometry/tongue.elem")
+    nodes = _read_rows(rest_path, 3, float)[:946, :3] * 1e-3
+    hexes = _read_rows(elem_path, 8, int)[:, :8] - 1
+    if hexes.min() < 0 or hexes.max() >= len(nodes):
+        raise FormatError(elem_path, "hex node ids outside the 946 tongue nodes")
+    x = nodes[hexes]
+    det = np.einsum("ei,ei->e", x[:, 1] - x[:, 0], np.cross(x[:, 3] - x[:, 0], x[:, 4] - x[:, 0]))
+    if np.median(det) < 0:
+        hexes = hexes[:, [0, 3, 2, 1, 4, 7, 6, 5]]
+    return nodes, hexes
+
+
+def _load_obj(rel: str, scale: float) -> TriangleSurface:
+    import trimesh
+
+    path = fetch(rel)
+    m = trimesh.load(path, process=False, force="mesh")
+    if len(m.faces) == 0:
+        raise FormatError(path, "no triangles")
+    return TriangleSurface(np.asarray(m.vertices, dtype=float) * scale, np.asarray(m.faces, dtype=np.int64))
+
+
+def tongue_case() -> tuple[Component, TriangleSurface]:
+    """Template tongue, similarity-aligned (principal axes + scaled ICP) to the Ian tongue (m)."""
+    nodes, hexes = load_template_tongue()
+    target = _load_obj("palate/geometry/tongueIan.obj", 1e-3)
+    faces = boundary_faces({"hex": hexes})
+    tf = align_principal_axes(nodes[np.unique(faces)], _local_faces(faces), TriangleMeshIndex(target.vertices, target.faces)).transform
+    return Component("tongue", tf.apply(nodes), cells={"hex": hexes}, target=target), target
+
+
+def _local_faces(faces: IntArray) -> IntArray:
+    used = np.unique(faces)
+    remap = np.full(used.max() + 1, -1)
+    remap[used] = np.arange(len(used))
+    return remap[faces]
+
+
+def jaw_case() -> tuple[Component, TriangleSurface]:
+    """Template jaw surface (UBC, m) to the Badin jaw (m, same frame)."""
+    src = _load_obj("jawTongue/geometry/ubcjaw_symmetric.obj", 1.0)
+    target = _load_obj("jawTongue/geometry/badinjaw.obj", 1.0)
+    return Component("jaw", src.vertices, triangles=src.faces, target=target), target
+
+
+def _row(case: str, method: str, comp: Component, x: FloatArray, target: TriangleMeshIndex, wall: float) -> dict[str, object]:
+    d = surface_distance(x, comp.surface_triangles, target)
+    row: dict[str, object] = {"case": case, "method": method, "d_mean_mm": d.mean, "d_std_mm": d.std, "d_max_mm": d.max, "d_back_mean_mm": d.back_mean}
+    if comp.cells:
+        q = volume_quality(x, comp.cells)
+        row.update(eta_mean=q.eta_mean, eta_min=q.eta_min, jr_min=q.jr_min, inverted=q.inverted, n_eta_lt_0_1=q.n_eta_lt_0_1)
+    else:
+        eta = element_etas(x, comp.triangles, None)
+        row.update(eta_mean=float(eta.mean()), eta_min=float(eta.min()), jr_min=None, inverted=triangle_flips(comp.nodes, x, comp.surface_triangles))
+    row["wall_s"] = wall
+    return row
+
+
+def run_case(case: str, comp: Component, target: TriangleSurface, config: FfdConfig = REAL_SPFFD, peers: bool = True, progress: ProgressFn = no_progress) -> tuple[list[dict[str, object]], dict[str, object]]:
+    """Template row plus SPFFD, MMRep, nricp (and CPD) rows for one case; returns (rows, details)."""
+    tindex = TriangleMeshIndex(target.vertices, target.faces)
+    rows = [_row(case, "template (aligned)", comp, comp.nodes, tindex, 0.0)]
+    used = np.unique(comp.surface_triangles)
+
+    def monitor(pos: dict[str, FloatArray]) -> dict[str, float]:
+        return {"d_mean_mm": float(tindex.query(pos[comp.name][used]).distance.mean() * 1e3)}
+
+    t0 = time.perf_counter()
+    est: Established = establish_pairs([comp], progress=progress)
+    t_est = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = transfer([comp], est.pairs, config, monitor=monitor, stop=lambda r: r["d_mean_mm"] <= STOP_D_MEAN_MM, progress=progress)
+    rows.append(_row(case, "SPFFD", comp, res.positions[comp.name], tindex, t_est + time.perf_counter() - t0))
+    t0 = time.perf_counter()
+    mm = mmrep([comp], est.surfaces)[comp.name]
+    rows.append(_row(case, "MMRep", comp, mm, tindex, t_est + time.perf_counter() - t0))
+    if peers:
+        t0 = time.perf_counter()
+        rows.append(_row(case, "nricp_amberg", comp, nricp(comp.nodes, comp.surface_triangles, target), tindex, time.perf_counter() - t0))
+        if cpd_available():
+            t0 = time.perf_counter()
+            rows.append(_row(case, "pycpd deformable", comp, cpd(comp.nodes, comp.surface_triangles, target), tindex, time.perf_counter() - t0))
+    timings = est.timings
+    timings.merge(res.timings)
+    details = {"establish_s": t_est, "levels": [lv.__dict__ for lv in res.levels], "iterations": len(res.history), "stopped": res.stopped, "timings": timings.rows()}
+    return rows, details
+
+
+REAL_COLUMNS = [
+    ("case", "case", ""), ("method", "method", ""), ("d_mean_mm", "Dmean(mm)", ".3f"), ("d_std_mm", "sigma", ".3f"),
+    ("d_max_mm", "Dmax", ".2f"), ("eta_mean", "eta_mean", ".3f"), ("eta_min", "eta_min", ".3f"), ("jr_min", "JR_min", ".4f"),
+    ("inverted", "inverted", "d"), ("wall_s", "wall(s)", ".1f"),
+]
+
+
+def run_real(out: Path, progress: ProgressFn = no_progress, peers: bool = True) -> dict[str, object]:
+    """Tongue (hex FE) to the Ian tongue and template jaw to the Badin jaw; writes CSV/JSON to ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    all_rows: list[dict[str, object]] = []
+    details: dict[str, object] = {}
+    for case, loader in (("tongue", tongue_case), ("jaw", jaw_case)):
+        comp, target = loader()
+        rows, det = run_case(case, comp, target, peers=peers, progress=progress)
+        all_rows += rows
+        details[case] = det
+    write_csv(out / "real_registration.csv", all_rows)
+    result = {"rows": all_rows, "details": details}
+    write_json(out / "real.json", result)
+    return result
+
+
+def real_table(result: dict[str, object]) -> str:
+    return format_table(result["rows"], REAL_COLUMNS)  # type: ignore[arg-type]
+
+
+def check_out_dir(path: str) -> Path:
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InputError(f"--out {path} exists and is not a directory")
+    return p

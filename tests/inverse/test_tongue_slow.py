@@ -1,0 +1,69 @@
+"""Full jaw-hyoid-tongue model (nv 2502, 1596 actuators): slow, run with ``-m slow``."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from converter.inverse.controls import build_control_map
+from converter.inverse.linearize import FiniteDifferenceLinearizer
+from converter.inverse.targets import dorsum_sites
+from converter.inverse.tracker import Tracker, TrackingConfig
+
+from test_tracker import forward_targets, random_program
+
+pytestmark = pytest.mark.slow
+
+TONGUE = ["GGP", "GGM", "GGA", "STY", "HG", "VERT", "TRANS", "SL"]
+
+
+def test_dorsum_selection_is_reproducible(tongue_handle):
+    h = tongue_handle
+    a = dorsum_sites(h.model, h.index, 35)
+    assert a == dorsum_sites(h.model, h.index, 35)
+    assert len(set(a)) == 35 and all(s.startswith("tongue_n") for s in a)
+    d = mujoco.MjData(h.model)
+    mujoco.mj_kinematics(h.model, d)
+    y = d.site_xpos[[h.site_id[s] for s in a], 1]
+    assert np.abs(y).max() < 0.012  # within 12 mm of the mid-sagittal plane
+
+
+def test_tongue_fibre_map_is_affine_on_the_full_model(tongue_handle):
+    h = tongue_handle
+    m = h.model
+    controls = build_control_map(h.index, h.actuator_id, m.nu, TONGUE)
+    sites = np.array([h.site_id[s] for s in ("tongue_n869", "tongue_n912", "tongue_n908")])
+    d = mujoco.MjData(m)
+    a_mid = np.full(controls.n, 0.05)
+    for k in range(10):
+        d.ctrl[:] = controls.ctrl(a_mid * k / 10)
+        mujoco.mj_step(m, d)
+    lin = FiniteDifferenceLinearizer(m, sites, controls, delta=1e-2)
+    work = mujoco.MjData(m)
+    mujoco.mj_copyData(work, m, d)
+    amap = lin.linearize(work, a_mid)
+    rng = np.random.default_rng(5)
+    for _ in range(2):
+        a = rng.uniform(0, 0.3, controls.n)
+        e = mujoco.MjData(m)
+        mujoco.mj_copyData(e, m, d)
+        e.ctrl[:] = controls.ctrl(a)
+        mujoco.mj_step(m, e)
+        rel = np.linalg.norm(amap.predict_qvel(a) - e.qvel) / np.linalg.norm(e.qvel - amap.qvel0)
+        assert rel < 1e-6, rel
+
+
+def test_random_tongue_program_is_recovered(tongue_handle):
+    h = tongue_handle
+    m = h.model
+    controls = build_control_map(h.index, h.actuator_id, m.nu, TONGUE + ["bi_ad"])
+    names = dorsum_sites(m, h.index, 12) + ["marker_lowerincisor", "marker_ltmj", "marker_rtmj"]
+    parts = ["tongue"] * 12 + ["jaw"] * 3
+    sites = np.array([h.site_id[s] for s in names])
+    prog = random_program(controls.n, 0.06, np.random.default_rng(2), knots=0.02, high=0.2)
+    targets, _ = forward_targets(m, controls, prog, sites, names, parts, 0.06)
+    res = Tracker(m, controls, sites, targets, TrackingConfig()).run()
+    mean_mm = 1e3 * res.errors[1:].mean()
+    print(f"full tongue random program: mean {mean_mm:.4f} mm, max {1e3 * res.errors.max():.4f} mm")
+    assert res.stable and mean_mm < 0.3

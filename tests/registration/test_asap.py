@@ -1,0 +1,64 @@
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from converter.registration.asap import TriangleAsap, VolumeAsap, solve_asap
+from converter.registration.shapes import box_surface, hex_block, hex_to_tets, orient_tets
+
+R = Rotation.from_rotvec([0.7, -1.2, 0.4]).as_matrix()
+S = 1.7
+T = np.array([0.1, -0.2, 0.05])
+
+
+def _similar(x):
+    return S * x @ R.T + T
+
+
+@pytest.mark.parametrize("kind", ["hex", "tet"])
+def test_volumetric_similarity_zero_energy_and_recovery(kind):
+    nodes, hexes = hex_block((0.02, 0.03, 0.01), (3, 4, 2))
+    cells = {"hex": hexes} if kind == "hex" else {"tet": orient_tets(nodes, hex_to_tets(hexes))}
+    model = VolumeAsap(nodes, cells)
+    x = _similar(nodes)
+    for _ in range(5):  # eq. 3.10 is incremental
+        model.local_step(x)
+    g = model.groups[0]
+    assert model.energy(x) < 1e-20
+    np.testing.assert_allclose(g.rotations, np.broadcast_to(R, g.rotations.shape), atol=1e-10)
+    np.testing.assert_allclose(g.scales, S, rtol=1e-10)
+
+
+def test_triangle_similarity_zero_energy_and_recovery():
+    v, f = box_surface((0.02, 0.03, 0.01), (4, 5, 3))
+    model = TriangleAsap(v, f)
+    x = _similar(v)
+    model.local_step(x)
+    assert model.energy(x) < 1e-20
+    np.testing.assert_allclose(model.rotations, np.broadcast_to(R, model.rotations.shape), atol=1e-10)
+    np.testing.assert_allclose(model.scales, S, rtol=1e-10)
+
+
+@pytest.mark.parametrize("which", ["tri", "vol"])
+def test_quadratic_form_matches_energy(which):
+    rng = np.random.default_rng(1)
+    if which == "tri":
+        v, f = box_surface((0.02, 0.03, 0.01), (3, 3, 2))
+        model = TriangleAsap(v, f)
+    else:
+        v, hexes = hex_block((0.02, 0.03, 0.01), (2, 3, 2))
+        model = VolumeAsap(v, {"hex": hexes})
+    y = _similar(v) + 1e-3 * rng.normal(size=v.shape)
+    model.local_step(y)
+    h, b = model.hessian_matrix(), model.rhs().ravel()
+    z = y + 1e-3 * rng.normal(size=v.shape)
+    quad = lambda p: p.ravel() @ (h @ p.ravel()) - 2 * b @ p.ravel()  # noqa: E731
+    assert np.isclose(model.energy(z) - model.energy(y), quad(z) - quad(y), rtol=1e-8, atol=1e-14)
+    np.testing.assert_allclose(model.hessian_apply(z).ravel(), h @ z.ravel(), rtol=1e-9, atol=1e-12)
+
+
+def test_asap_handles_reproduce_similarity():
+    nodes, hexes = hex_block((0.02, 0.02, 0.02), (2, 2, 2))
+    model = VolumeAsap(nodes, {"hex": hexes})
+    fixed = np.array([0, 4, 26, 20, 2, 8])
+    x = solve_asap(model, nodes, fixed, _similar(nodes[fixed]), iterations=30)
+    np.testing.assert_allclose(x, _similar(nodes), atol=1e-9)
