@@ -286,25 +286,3 @@ def asap_for(nodes: FloatArray, triangles: IntArray | None, cells: dict[str, Int
         return VolumeAsap(nodes, cells)
     assert triangles is not None
     return TriangleAsap(nodes, triangles)
-
-
-def solve_asap(model: AsapModel, x0: FloatArray, fixed: IntArray, fixed_pos: FloatArray, iterations: int = 20) -> FloatArray:
-    """Plain ASAP deformation with Dirichlet handles (used in tests and examples).
-
-    Minimises ``E_ASAP`` over the free nodes with nodes ``fixed`` held at ``fixed_pos``.
-    """
-    x = np.array(x0, dtype=float)
-    x[fixed] = fixed_pos
-    n = model.n_nodes
-    free = np.setdiff1d(np.arange(n), fixed)
-    fdof = (3 * free[:, None] + np.arange(3)).ravel()
-    for _ in range(iterations):
-        model.local_step(x)
-        h = model.hessian_matrix()
-        b = model.rhs().ravel()
-        xf = x.ravel().copy()
-        r = b - h @ np.where(np.isin(np.arange(3 * n), fdof), 0.0, xf)
-        sol = sp.linalg.spsolve(h[fdof][:, fdof].tocsc(), r[fdof])
-        xf[fdof] = sol
-        x = xf.reshape(n, 3)
-    return x

@@ -146,7 +146,7 @@ def synthetic_table(results: dict[str, object]) -> str:
 # ----------------------------------------------------------------------------------------------
 # real geometry (§3.2.6)
 
-REAL_SPFFD = FfdConfig(w_reg=0.02, max_levels=5, max_iterations=200, quality=QualityControlConfig(weight=0.2))
+REAL_SPFFD = FfdConfig(w_reg=0.02, max_levels=5, max_iterations=60, run_all_iterations=True, quality=QualityControlConfig(weight=3.0))
 STOP_D_MEAN_MM = 0.45
 
 

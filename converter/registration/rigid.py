@@ -35,7 +35,7 @@ class Similarity:
 
     def inverse(self) -> "Similarity":
         rt = self.rotation.T
-        return Similarity(rt, -(self.translation @ rt) / self.scale, 1.0 / self.scale)
+        return Similarity(rt, -(self.translation @ self.rotation) / self.scale, 1.0 / self.scale)
 
     @staticmethod
     def identity() -> "Similarity":
@@ -86,8 +86,9 @@ def icp(
 ) -> IcpResult:
     """Point-to-surface ICP of points ``source`` (N, 3) to a target mesh.
 
-    Each iteration projects the transformed points on the target and refits the transform
-    (rigid, or similarity with ``scale``). ``trim`` < 1 keeps that fraction of closest pairs.
+    Each iteration projects the transformed points on the target and updates the transform:
+    a linearised point-to-plane step (rigid; quadratic convergence near the solution) or an
+    Umeyama point-to-point fit (similarity, with ``scale``). ``trim`` < 1 keeps that fraction of closest pairs.
     Stops when the transform changes by less than ``tol`` (relative to the source size).
     """
     tf = init or Similarity.identity()
@@ -100,13 +101,37 @@ def icp(
         keep = np.ones(len(source), dtype=bool)
         if trim < 1.0:
             keep = cp.distance <= np.quantile(cp.distance, trim)
-        new = fit_similarity(source[keep], cp.point[keep], scale=scale)
+        if scale:
+            new = fit_similarity(source[keep], cp.point[keep], scale=True)
+        else:
+            new = _point_to_plane_step(moved[keep], cp.point[keep], cp.normal[keep]).compose(tf)
         change = np.abs(new.apply(source) - moved).max() / size
         tf = new
         rms = float(np.sqrt(np.mean(cp.distance[keep] ** 2)))
         if change < tol:
             break
     return IcpResult(tf, rms, it)
+
+
+def _rodrigues(w: FloatArray) -> FloatArray:
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-300:
+        return np.eye(3)
+    k = w / theta
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * kx @ kx
+
+
+def _point_to_plane_step(p: FloatArray, q: FloatArray, n: FloatArray) -> Similarity:
+    """Rigid increment minimising sum(((R p + t - q) . n)^2) linearised in the rotation vector."""
+    c = p.mean(axis=0)
+    pc = p - c
+    a = np.concatenate([np.cross(pc, n), n], axis=1)
+    b = np.einsum("ni,ni->n", q - p, n)
+    ata = a.T @ a + 1e-12 * np.trace(a.T @ a) * np.eye(6)
+    x = np.linalg.solve(ata, a.T @ b)
+    rot = _rodrigues(x[:3])
+    return Similarity(rot, c + x[3:] - c @ rot.T, 1.0)
 
 
 def principal_frame(points: FloatArray) -> tuple[FloatArray, FloatArray]:

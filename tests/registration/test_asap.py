@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from converter.registration.asap import TriangleAsap, VolumeAsap, solve_asap
+from converter.registration.asap import TriangleAsap, VolumeAsap
 from converter.registration.shapes import box_surface, hex_block, hex_to_tets, orient_tets
 
 R = Rotation.from_rotvec([0.7, -1.2, 0.4]).as_matrix()
@@ -54,11 +54,3 @@ def test_quadratic_form_matches_energy(which):
     quad = lambda p: p.ravel() @ (h @ p.ravel()) - 2 * b @ p.ravel()  # noqa: E731
     assert np.isclose(model.energy(z) - model.energy(y), quad(z) - quad(y), rtol=1e-8, atol=1e-14)
     np.testing.assert_allclose(model.hessian_apply(z).ravel(), h @ z.ravel(), rtol=1e-9, atol=1e-12)
-
-
-def test_asap_handles_reproduce_similarity():
-    nodes, hexes = hex_block((0.02, 0.02, 0.02), (2, 2, 2))
-    model = VolumeAsap(nodes, {"hex": hexes})
-    fixed = np.array([0, 4, 26, 20, 2, 8])
-    x = solve_asap(model, nodes, fixed, _similar(nodes[fixed]), iterations=30)
-    np.testing.assert_allclose(x, _similar(nodes), atol=1e-9)

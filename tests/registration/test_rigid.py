@@ -28,3 +28,11 @@ def test_icp_recovers_rigid_transform_of_jaw(artisynth):
     np.testing.assert_allclose(res.transform.rotation, truth.rotation, atol=1e-6)
     np.testing.assert_allclose(res.transform.translation, truth.translation, atol=1e-6)
     assert res.rms < 1e-6
+
+
+def test_similarity_inverse_and_compose():
+    rng = np.random.default_rng(2)
+    tf = Similarity(Rotation.from_rotvec([0.3, -0.5, 0.9]).as_matrix(), np.array([0.1, 0.2, -0.3]), 1.3)
+    x = rng.normal(size=(10, 3))
+    np.testing.assert_allclose(tf.inverse().apply(tf.apply(x)), x, atol=1e-12)
+    np.testing.assert_allclose(tf.compose(tf.inverse()).apply(x), x, atol=1e-12)

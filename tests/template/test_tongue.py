@@ -89,5 +89,5 @@ def test_left_right_bundles_mirror(jaw_hyoid_tongue, tongue):
         rpts = np.array([tree_pts[a.node] for f in right.fascicles for a in f])
         # the source mesh is symmetric: every left fibre node has a mirrored right twin
         d = np.linalg.norm(lpts[:, None, :] - rpts[None, :, :], axis=2).min(axis=1)
-        assert d.max() < 1e-6, name
+        assert d.max() < 1e-5, name  # tongue.node is mirror-symmetric to ~4 um (HG_L)
         assert sum(f.sum() for f in right.segment_fmax) == pytest.approx(sum(f.sum() for f in mus.segment_fmax), rel=1e-5)  # notes §7.4: 84.88 vs 84.87 N
