@@ -26,7 +26,7 @@
   <worldbody>
     <light name="key" pos="0.3 0.4 0.4" dir="-0.5 -0.6 -0.5" directional="true" diffuse="0.5 0.5 0.5"/>
     <light name="fill" pos="0.3 -0.4 0.3" dir="-0.5 0.6 -0.4" directional="true" diffuse="0.3 0.3 0.3"/>
-    <camera name="midsagittal" pos="0.095 -0.45 0.095" xyaxes="1 0 0 0 0 1" fovy="20"/>
-    <camera name="oblique" pos="-0.25 -0.3 0.2" xyaxes="0.77 -0.64 0 0.25 0.3 0.92" fovy="25"/>
+    <camera name="midsagittal" pos="0.1 -0.45 0.1" xyaxes="1 0 0 0 0 1" fovy="20"/>
+    <camera name="oblique" pos="-0.12 -0.26 0.19" xyaxes="0.7634 -0.6459 0 0.1650 0.1950 0.9668" fovy="25"/>
   </worldbody>
 </mujoco>

@@ -48,6 +48,11 @@ def run_inverse(scn: InverseScenario, handle, *, progress: Callable[[str, float]
         summ["target_rise_mm"] = info["rise_mm"]
     if "forward_program" in info:
         summ["dropped_absent_muscles"] = info["forward_program"].dropped
+        # diagnostic: the active set once the predefined program starts (after settling under gravity)
+        late = result.time >= scn.base.protocol.settle - 1e-9
+        amax = result.activations[late].max(axis=0)
+        summ["active_muscles_after_settle"] = [n for n, v in zip(controls.names, amax) if v > scn.config.active_threshold]
+        summ["active_set_matches_after_settle"] = sorted(summ["active_muscles_after_settle"]) == summ["predefined_active"]
     return InverseRun(scn, controls, targets, result, predefined, info, summ)
 
 

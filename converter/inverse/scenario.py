@@ -206,7 +206,7 @@ def make_targets(scn: InverseScenario, handle, *, progress=None) -> tuple[Target
     if tongue.any():
         goal[tongue] = palate_contact_points(m, xs[tongue], clearance=scn.clearance)
     pos = np.repeat(x0[None], len(t), axis=0)
-    s = ramp(t, scn.rise_start, scn.rise_end)[:, None]
+    s = ramp(t, scn.rise_start, scn.rise_end)[:, None, None]
     pos[:, tongue] = (1 - s) * xs[tongue][None] + s * goal[tongue][None]
     pos[t < scn.rise_start] = np.where(tongue[None, :, None], xs[None], x0[None])[0]
     info = {"rise_mm": (1e3 * np.linalg.norm(goal[tongue] - xs[tongue], axis=1)).round(2).tolist()}

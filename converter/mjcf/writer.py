@@ -423,6 +423,73 @@ def resolve_exciters(template: Template, index: ModelIndex) -> None:
             index.exciters[name] = acts
 
 
+def _add_skins(spec: mujoco.MjSpec, template: Template, owners: dict, index: ModelIndex) -> None:
+    """Each template skin as a MuJoCo ``<skin>``: linear blend over bone bodies.
+
+    Rigid masters contribute their body; a soft master contributes the bodies that carry the nodes
+    of each vertex's nearest-point embedding (vertex bodies, or the bone a node is attached to),
+    weighted by the master weight (thesis eq. 2.7) times the embedding's shape-function weights.
+    Masters not present in the model (a soft part left out) are dropped and the weights renormalised.
+    """
+    for skin in template.skins.values():
+        per_bone: dict[str, dict[int, float]] = {}
+        for j, master in enumerate(skin.masters):
+            w = skin.weights[:, j]
+            if master in template.rigid:
+                bone = "world" if template.rigid[master].fixed else master
+                acc = per_bone.setdefault(bone, {})
+                for v in np.nonzero(w > 1e-6)[0]:
+                    acc[int(v)] = acc.get(int(v), 0.0) + float(w[v])
+            elif master in owners:
+                for v, emb in enumerate(skin.embeddings[master]):
+                    if w[v] <= 1e-6:
+                        continue
+                    for node, nw in zip(emb.nodes, emb.weights):
+                        bone = owners[master][int(node)][0]
+                        acc = per_bone.setdefault(bone, {})
+                        acc[v] = acc.get(v, 0.0) + float(w[v] * nw)
+        total = np.zeros(len(skin.mesh.vertices))
+        for acc in per_bone.values():
+            for v, x in acc.items():
+                total[v] += x
+        model_skin = spec.add_skin(name=skin.name)
+        model_skin.vert = np.asarray(skin.mesh.vertices, float).ravel().tolist()
+        model_skin.face = np.asarray(skin.mesh.faces, int).ravel().tolist()
+        model_skin.rgba = [0.55, 0.75, 0.95, 0.35]
+        model_skin.inflate = 0.0
+        names, bindpos, bindquat, vertid, vertweight = [], [], [], [], []
+        for bone, acc in per_bone.items():
+            pose = _rest_pose(template, owners, bone)
+            names.append(bone)
+            bindpos.extend(pose[:3, 3].tolist())
+            bindquat.extend(_quat(pose[:3, :3]))
+            ids = sorted(acc)
+            vertid.append(ids)
+            vertweight.append([acc[v] / total[v] for v in ids])
+        model_skin.bodyname = names
+        model_skin.bindpos = bindpos
+        model_skin.bindquat = bindquat
+        model_skin.vertid = vertid
+        model_skin.vertweight = vertweight
+        index.notes.append(f"skin {skin.name}: {len(skin.mesh.vertices)} vertices on {len(names)} bones "
+                           f"(masters {', '.join(m for m in skin.masters if m in template.rigid or m in owners)})")
+
+
+def _rest_pose(template: Template, owners: dict, body: str) -> np.ndarray:
+    """World pose (4x4) of a model body at the rest state."""
+    if body == "world":
+        return np.eye(4)
+    if body in template.rigid:
+        return template.rigid[body].pose
+    for part, own in owners.items():
+        prefix = f"{part}_v"
+        if body.startswith(prefix):
+            T = np.eye(4)
+            T[:3, 3] = template.soft[part].nodes[int(body[len(prefix):])]
+            return T
+    raise KeyError(body)
+
+
 def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[mujoco.MjSpec, ModelIndex]:
     """Build the MjSpec of a template. Mesh assets are referenced as ``<part>.obj`` files."""
     opts = opts or WriterOptions()
@@ -447,6 +514,7 @@ def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[m
         owners[name] = _add_soft_part(spec, template, template.soft[name], opts, index)
     _add_embedded_attachments(spec, template, owners, index)
     _add_muscles(spec, template, owners, opts, index)
+    _add_skins(spec, template, owners, index)
     resolve_exciters(template, index)
     for set_name, ms in template.markers.items():
         if set_name == "muscle_points":

@@ -1,8 +1,6 @@
 """Registration error and mesh-quality measures reported by the experiments.
 
-Volumetric quality comes from :func:`converter.quality.mesh_quality` when that module is present
-(it is being written concurrently), else from the API-compatible
-:mod:`converter.registration.element_quality`. Triangle quality is the mean ratio
+Volumetric quality comes from :func:`converter.quality.mesh_quality`. Triangle quality is the mean ratio
 ``4 sqrt(3) A / (l1^2 + l2^2 + l3^2)`` (1 for equilateral, 0 for degenerate).
 """
 
@@ -15,10 +13,7 @@ import numpy as np
 from converter.registration.elements import FloatArray, IntArray
 from converter.registration.proximity import TriangleMeshIndex
 
-try:  # the project-wide quality module, once it exists
-    from converter.quality import mesh_quality
-except ImportError:  # pragma: no cover - depends on concurrent work
-    from converter.registration.element_quality import mesh_quality
+from converter.quality import mesh_quality
 
 
 def triangle_mean_ratio(vertices: FloatArray, faces: IntArray) -> FloatArray:

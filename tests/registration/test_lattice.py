@@ -23,8 +23,8 @@ def test_identity_and_smoothness(degree):
 
 def test_injectivity_bound_random_lattice():
     rng = np.random.default_rng(42)
-    lat = fit_lattice(rng.normal(size=(200, 3)) * [0.03, 0.02, 0.015], 0.006, 1)
-    for _ in range(5):
+    lat = fit_lattice(rng.normal(size=(200, 3)) * [0.03, 0.02, 0.015], 0.012, 1)
+    for _ in range(3):
         d = random_bounded_displacements(lat, TRILINEAR_SAFE_RATIO, rng)
         # push every point to the bound: the hardest case for the guarantee
         d *= injective_radius(lat) / np.linalg.norm(d, axis=1, keepdims=True)

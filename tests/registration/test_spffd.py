@@ -1,0 +1,25 @@
+import numpy as np
+
+from converter.registration.meshes import Component, TriangleSurface
+from converter.registration.pipeline import establish_pairs
+from converter.registration.establishment import EstablishmentConfig
+from converter.registration.shapes import box_surface, hex_block, sphere_surface
+from converter.registration.spffd import FfdConfig, diffeomorphic_config, transfer
+
+
+def _scene():
+    vb, fb = box_surface((0.04, 0.04, 0.04), (4, 4, 4), (-0.02, -0.02, 0.0))
+    vs, fs = sphere_surface(0.025, (0.0, 0.0, 0.02), 2)
+    hn, hh = hex_block((0.03, 0.03, 0.01), (3, 3, 1), (-0.015, -0.015, -0.015))
+    return [Component("box", vb, triangles=fb, target=TriangleSurface(vs, fs)), Component("block", hn, cells={"hex": hh})]
+
+
+def test_spffd_reduces_error_and_keeps_lattice_injective():
+    comps = _scene()
+    est = establish_pairs(comps, EstablishmentConfig(w_start=0.1, w_step=0.04))
+    for cfg in (FfdConfig(max_levels=2, max_iterations=8), diffeomorphic_config(max_levels=2, max_iterations=6)):
+        res = transfer(comps, est.pairs, cfg)
+        assert all(lv.min_jacobian > 0 for lv in res.levels)
+        r0 = np.abs(np.linalg.norm(comps[0].nodes - [0, 0, 0.02], axis=1) - 0.025).mean()
+        r1 = np.abs(np.linalg.norm(res.positions["box"] - [0, 0, 0.02], axis=1) - 0.025).mean()
+        assert r1 < 0.5 * r0
