@@ -12,7 +12,7 @@ Observations (an ``OrderedDict`` of float arrays; SI units):
 * ``muscle_velocity`` (K,): the same sum's rate over the rest value, 1/s.
 
 Reward: ``rewards.tolerance(e, bounds=(0, reward_bound), margin=reward_margin, sigmoid="gaussian")`` of
-the mean marker distance ``e`` (m), in [0, 1].
+the mean marker distance ``e`` (m; weighted by the task's ``marker_weights``, default 1), in [0, 1].
 """
 
 from __future__ import annotations
@@ -74,6 +74,7 @@ class FrankTask(base.Task):
         self.action_map: ActionMap = build_action_map(info, controls, bilateral, groups)
         self.marker_names: tuple[str, ...] = tuple(markers)
         self.marker_site_ids = info.site_ids(self.marker_names)
+        self.marker_weights = np.ones(len(self.marker_names))
         self.reward_shape = RewardShape(reward_bound, reward_margin)
         self.settle = float(settle)
         self.control_timestep = float(info.model.opt.timestep)  # set by converter.envs.load
@@ -124,8 +125,8 @@ class FrankTask(base.Task):
         return np.linalg.norm(self.marker_positions(physics) - self.target_positions(physics.data.time), axis=1)
 
     def marker_error(self, physics) -> float:
-        """Mean marker distance (m) from the targets now."""
-        return float(self.marker_errors(physics).mean())
+        """Mean marker distance (m) from the targets now (weighted by ``marker_weights``)."""
+        return float(np.average(self.marker_errors(physics), weights=self.marker_weights))
 
     # -- dm_control Task API -----------------------------------------------------------------------
     def action_spec(self, physics):

@@ -5,8 +5,8 @@
 * :class:`OpenLoopPolicy`: replays an action file (``.npz``: ``time`` (T,) s, ``actions`` (T, A), optional
   ``action_names`` (A,)); action k is applied from ``time[k]`` until ``time[k+1]`` (the last one is held).
   The ``episode_*.npz`` files ``frankmj rollout`` writes are valid action files.
-* :class:`InversePolicy`: the per-step QP tracker of ``converter.inverse`` (issue 6), driving
-  actuator controls towards the task's ``next_targets``; it needs that module.
+* :class:`InversePolicy`: the per-step tracking QP of ``converter.inverse`` (issue 6), driving the
+  task's markers towards their targets one step ahead.
 """
 
 from __future__ import annotations
@@ -94,28 +94,80 @@ class OpenLoopPolicy:
 
 
 class InversePolicy:
-    """Adapter for the per-step QP tracker of ``converter.inverse`` (issue 6).
+    """The per-step tracking QP of ``converter.inverse`` (Tang 2017, eq. 2.11) as a policy.
 
-    Each step it asks the tracker for the actions that bring the task's markers to ``next_targets``.
+    Each control step it linearises the real MuJoCo step around the previous action
+    (:class:`converter.inverse.linearize.FiniteDifferenceLinearizer`: one ``mj_step1`` and A + 1
+    ``mj_step2`` on scratch copies), builds the QP of :func:`converter.inverse.tracker.build_qp` for the
+    target velocity ``v* = (x*(t+h) - x*(t)) / h + beta (x*(t) - x(t)) / h`` of the task's markers
+    (weighted by ``marker_weights``) and solves it in the action space (actions are the QP's
+    controls: the environment's gain matrix is the control matrix E). Needs ``n_sub_steps = 1``.
+
+    Args: a :class:`converter.inverse.tracker.TrackingConfig` or its fields as keywords
+    (``wm``, ``wa``, ``wd``, ``position_gain``, ``velocity_scale``, ``solver``, ``relinearize``, ...).
     """
 
-    def __init__(self, **tracker_kwargs) -> None:
+    def __init__(self, config=None, **overrides) -> None:
         try:
-            from converter import inverse  # noqa: F401
+            from converter.inverse.tracker import TrackingConfig
         except ModuleNotFoundError as exc:
-            if exc.name and exc.name.startswith("converter.inverse") or exc.name == "converter.inverse":
+            if exc.name and exc.name.startswith("converter.inverse"):
                 raise InputError("the inverse policy needs converter.inverse (issue 6: inverse tracking), "
-                                 "which this build does not have yet") from None
+                                 "which this build does not have") from None
             raise
-        self._inverse = inverse
-        self._kwargs = tracker_kwargs
-        raise InputError("converter.inverse is present but this adapter has not been wired to its API yet")
+        import dataclasses
 
-    def reset(self, env) -> None:  # pragma: no cover - see __init__
-        raise NotImplementedError
+        try:
+            cfg = dataclasses.replace(config or TrackingConfig(), **overrides)
+        except TypeError as exc:
+            raise InputError(f"inverse policy: {exc}") from None
+        cfg.validate()
+        self.config = cfg
+        self.qp_failures = 0
+        self._lin = None
 
-    def __call__(self, time_step) -> np.ndarray:  # pragma: no cover
-        raise NotImplementedError
+    def reset(self, env) -> None:
+        from converter.inverse.controls import ControlMap
+        from converter.inverse.linearize import FiniteDifferenceLinearizer
+
+        task, physics = env.task, env.physics
+        if abs(env.control_timestep() - physics.timestep()) > 1e-12:
+            raise InputError("the inverse policy linearises one physics step: use n_sub_steps = 1")
+        if self._lin is not None:
+            self._lin.close()
+        names = list(task.action_map.names)
+        self._controls = ControlMap(names, task.action_map.gains, [[] for _ in names], [])
+        self._task, self._data, self._h = task, physics.data.ptr, float(physics.timestep())
+        self._sites = np.asarray(task.marker_site_ids, int)
+        self._lin = FiniteDifferenceLinearizer(physics.model.ptr, self._sites, self._controls,
+                                               delta=self.config.fd_delta, threads=self.config.threads)
+        self._rows = np.repeat(np.asarray(task.marker_weights, float), 3)
+        self._a = np.zeros(len(names))
+
+    def __call__(self, time_step) -> np.ndarray:
+        from converter.inverse.tracker import build_qp, solve_box_qp
+
+        cfg, d, h = self.config, self._data, self._h
+        t0 = float(d.time)
+        if t0 + h <= cfg.track_from + 1e-9:
+            self._a = np.zeros_like(self._a)
+            return self._a
+        lin = self._lin.linearize(d, self._a)  # mj_step1 on the env's data; the env's step then runs mj_step2
+        x = d.site_xpos[self._sites]
+        xs0, xs1 = self._task.target_positions(t0), self._task.target_positions(t0 + h)
+        v_star = ((xs1 - xs0) / h + cfg.position_gain * (xs0 - x) / h).ravel()
+        a = self._a
+        for it in range(cfg.relinearize + 1):
+            if it > 0:
+                lin = self._lin.linearize(d, a, step1_done=True)
+            qp = build_qp(lin, v_star, self._a, self._rows, cfg, h)
+            sol = solve_box_qp(qp.P, qp.q, cfg.solver, a)
+            if sol is None:
+                self.qp_failures += 1
+                sol = a
+            a = sol
+        self._a = np.asarray(a, float)
+        return self._a
 
 
 def make_policy(kind: str, file: str | Path | None = None, **kwargs) -> Policy:

@@ -32,6 +32,7 @@ class Track(FrankTask):
             raise InputError("markers= selects from a trajectory file; pass a trajectory with those markers")
         self.trajectory = trajectory
         super().__init__(info, trajectory.names, **kwargs)
+        self.marker_weights = trajectory.weights
         limit = float(time_limit) if time_limit is not None else trajectory.duration
         if limit <= 0:
             raise InputError("the trajectory lasts 0 s; give time_limit")

@@ -6,6 +6,10 @@ Format (``.npz``, SI units)::
                                  (``tongue:869``) or MuJoCo site names (``tongue_n869``)
     time       (T,)       float  s, strictly increasing
     positions  (T, M, 3)  float  m, world (Badin) frame
+    weights    (M,)       float  optional per-marker weights of the error (default 1); ``parts`` ignored
+
+This is the target format of ``frankmj track`` (:mod:`converter.inverse.targets`, which uses site
+names), so its ``targets.npz`` files are valid here.
 
 The ``trajectory.npz`` that ``frankmj simulate`` writes (``site_names``, ``time``,
 ``marker_positions`` (T, nsite, 3)) is read too; pass the markers to keep.
@@ -29,9 +33,14 @@ class MarkerTrajectory:
     names: tuple[str, ...]
     time: np.ndarray       # (T,)
     positions: np.ndarray  # (T, M, 3)
+    weights: np.ndarray | None = None  # (M,), default ones
 
     def __post_init__(self) -> None:
         t, p = np.asarray(self.time, float), np.asarray(self.positions, float)
+        w = np.ones(len(self.names)) if self.weights is None else np.asarray(self.weights, float)
+        if w.shape != (len(self.names),) or not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+            raise InputError(f"trajectory: weights must be {len(self.names)} non-negative numbers, not all 0")
+        object.__setattr__(self, "weights", w)
         if t.ndim != 1 or t.size == 0 or p.shape != (t.size, len(self.names), 3):
             raise InputError(f"trajectory: need time (T,) and positions (T, {len(self.names)}, 3); "
                              f"got {t.shape} and {p.shape}")
@@ -57,7 +66,8 @@ class MarkerTrajectory:
         return (1.0 - w) * self.positions[k] + w * self.positions[k + 1]
 
     def save(self, path: str | Path) -> None:
-        np.savez_compressed(path, names=np.array(self.names), time=self.time, positions=self.positions)
+        np.savez_compressed(path, names=np.array(self.names), time=self.time, positions=self.positions,
+                            weights=self.weights)
 
 
 def load_trajectory(path: str | Path, markers: list[str] | tuple[str, ...] | None = None) -> MarkerTrajectory:
@@ -71,6 +81,7 @@ def load_trajectory(path: str | Path, markers: list[str] | tuple[str, ...] | Non
         raise InputError(f"{path}: not a .npz trajectory ({exc})") from None
     with data:
         keys = set(data.files)
+        weights = np.asarray(data["weights"], float) if "weights" in keys else None
         if {"names", "time", "positions"} <= keys:
             names, time, pos = [str(n) for n in data["names"]], data["time"], data["positions"]
         elif {"site_names", "time", "marker_positions"} <= keys:  # frankmj simulate output
@@ -88,4 +99,5 @@ def load_trajectory(path: str | Path, markers: list[str] | tuple[str, ...] | Non
             raise InputError(f"{path}: markers {missing} are not in the file")
         cols = [lookup.get(m, lookup.get(alias[m])) for m in markers]
         names, pos = list(markers), np.asarray(pos)[:, cols]
-    return MarkerTrajectory(tuple(names), np.asarray(time, float), np.asarray(pos, float))
+        weights = None if weights is None or len(weights) != len(lookup) else weights[cols]
+    return MarkerTrajectory(tuple(names), np.asarray(time, float), np.asarray(pos, float), weights)

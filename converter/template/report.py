@@ -19,6 +19,42 @@ THESIS_TEMPLATE_QUALITY = {
 }
 
 
+# Tang 2017 Table A.1 (FRANK jaw/hyoid muscles): Fmax N, rest length l0 cm (right side), optimal and
+# maximum length as ratios of l0, tendon ratio.
+THESIS_TABLE_A1 = {
+    "at": (158.00, 9.16, 0.97, 1.24, 0.50), "mt": (95.60, 8.47, 0.95, 1.34, 0.48),
+    "pt": (75.60, 6.72, 0.93, 1.22, 0.51), "sm": (190.40, 5.70, 0.96, 1.25, 0.46),
+    "dm": (81.60, 3.43, 0.97, 1.50, 0.29), "mp": (174.80, 5.38, 0.98, 1.23, 0.64),
+    "sp": (28.67, 2.20, 1.11, 1.51, 0.00), "ip": (66.90, 2.96, 1.05, 1.38, 0.00),
+    "ad": (40.00, 4.16, 1.18, 1.51, 0.00), "pd": (40.00, 8.72, 1.00, 1.28, 0.00),
+    "pm": (35.40, 3.39, 1.10, 1.41, 0.00), "sh": (15.60, 10.32, 1.00, 1.28, 0.00),
+}
+
+
+def _world(t: Template, anchor) -> np.ndarray:
+    part = t.rigid[anchor.part]
+    return part.pose[:3, :3] @ anchor.local + part.pose[:3, 3]
+
+
+def jaw_muscles_vs_table_a1(t: Template) -> dict:
+    """Right-side jaw/hyoid muscles at the rest posture next to thesis Table A.1."""
+    out = {}
+    for m, (fmax, l0_cm, lopt_r, lmax_r, tr) in THESIS_TABLE_A1.items():
+        mus = t.muscles.get(f"r{m}")
+        if mus is None or mus.law is None:
+            continue
+        a, b = mus.fascicles[0]
+        l0 = float(np.linalg.norm(_world(t, a) - _world(t, b)))
+        out[m] = {
+            "fmax_N": [mus.fmax, fmax],
+            "rest_length_cm": [round(l0 * 100, 2), l0_cm],
+            "lopt_over_l0": [round(mus.law.opt_length / l0, 3), lopt_r],
+            "lmax_over_l0": [round(mus.law.max_length / l0, 3), lmax_r],
+            "tendon_ratio": [mus.law.tendon_ratio, tr],
+        }
+    return out
+
+
 def soft_part_quality(part: SoftPart, nodes: np.ndarray | None = None) -> dict:
     """Quality figures of one soft part (at its reference nodes unless ``nodes`` is given)."""
     q = mesh_quality(part.nodes if nodes is None else nodes, part.cells)
@@ -71,6 +107,7 @@ def template_report(t: Template) -> dict:
         "attachments": {name: int(len(a.nodes)) for name, a in t.attachments.items()},
         "markers": {name: len(s.markers) for name, s in t.markers.items()},
         "skins": {name: {"vertices": int(len(s.mesh.vertices)), "masters": s.masters} for name, s in t.skins.items()},
+        "jaw_muscles_vs_thesis_table_a1": jaw_muscles_vs_table_a1(t) if "jaw" in t.rigid else {},
         "notes": t.notes,
     }
 
@@ -109,6 +146,13 @@ def format_report(r: dict) -> str:
     lines.append("Attachments: " + ", ".join(f"{k} {v}" for k, v in r["attachments"].items()))
     if r["skins"]:
         lines.append("Skins: " + ", ".join(f"{k} ({v['vertices']} vertices; masters {', '.join(v['masters'])})" for k, v in r["skins"].items()))
+    cmp = r.get("jaw_muscles_vs_thesis_table_a1", {})
+    if cmp:
+        lines += ["", "Jaw/hyoid muscles, right side at rest: ours | thesis Table A.1",
+                  f"  {'':<4} {'Fmax N':>15} {'l0 cm':>13} {'Lopt/l0':>13} {'Lmax/l0':>13} {'T.R.':>11}"]
+        for m, e in cmp.items():
+            cells = [f"{e[k][0]:>6.4g} | {e[k][1]:<6.4g}" for k in ("fmax_N", "rest_length_cm", "lopt_over_l0", "lmax_over_l0", "tendon_ratio")]
+            lines.append(f"  {m.upper():<4} " + " ".join(f"{c:>13}" for c in cells))
     for note in r["notes"]:
         lines.append(f"Note: {note}")
     return "\n".join(lines)

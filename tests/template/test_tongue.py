@@ -90,4 +90,4 @@ def test_left_right_bundles_mirror(jaw_hyoid_tongue, tongue):
         # the source mesh is symmetric: every left fibre node has a mirrored right twin
         d = np.linalg.norm(lpts[:, None, :] - rpts[None, :, :], axis=2).min(axis=1)
         assert d.max() < 1e-5, name  # tongue.node is mirror-symmetric to ~4 um (HG_L)
-        assert sum(f.sum() for f in right.segment_fmax) == pytest.approx(sum(f.sum() for f in mus.segment_fmax), rel=1e-5)  # notes §7.4: 84.88 vs 84.87 N
+        assert sum(f.sum() for f in right.segment_fmax) == pytest.approx(sum(f.sum() for f in mus.segment_fmax), rel=1e-4)  # the source mesh is symmetric to ~4 um only (notes §7.4: 84.88 vs 84.87 N)

@@ -1,0 +1,256 @@
+"""Tongue-bone contact: the oral surfaces of the maxilla and jaw as many small convex mesh geoms.
+
+ArtiSynth collides the tongue's surface with the (non-convex) maxilla and jaw meshes, frictionless.
+MuJoCo collides a mesh geom as its convex hull, which for either bone fills the oral cavity. This
+module therefore cuts the part of each bone surface that the tongue can reach into small,
+near-planar **patches** and adds each patch as its own convex mesh geom (its vertices plus the same
+vertices pushed ``thickness`` back into the bone, so the hull is a thin slab that follows the
+surface) on the bone's body: the world body for the maxilla, ``jaw`` for the jaw.
+
+Which faces become patches (all distances at the template's rest posture, metres):
+
+* within ``reach`` of the tongue's rest surface, and facing it (the face normal points towards the
+  closest tongue surface point: the oral side; the maxilla mesh is open, its normals point into
+  the mouth, as do the jaw's outward normals on its lingual side);
+* not within ``clearance`` of the tongue's rest surface (a patch must not start in contact: the
+  flex's vertex radius inflates the tongue), and for a bone that carries tongue nodes, not within
+  ``attach_exclusion`` of those nodes (they move with that bone and must not collide with it).
+
+Faces are grouped by a voxel grid of edge ``patch_size`` and, inside a voxel, by normal direction
+(no two faces of a patch differ by more than ``max_normal_angle``), so the hull of a patch departs
+from the surface only by the patch's sagitta (about size^2 / (8 R), a few tenths of a millimetre).
+
+Contact is frictionless (``condim=1``); the patches use contact bit :data:`CONTACT_TONGUE` in
+``conaffinity`` only and the tongue flex uses it in ``contype`` only, so patches collide with the
+tongue and nothing else (not with each other, the bite stops or the bones). The patches render in
+a hidden group (3) so images are unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from scipy.spatial import cKDTree
+
+from converter.geometry import closest_points_on_mesh
+from converter.mjcf.tetsplit import split_to_tets
+from converter.template.model import Template
+
+CONTACT_TONGUE = 8  # contype/conaffinity bit: tongue flex <-> bone patches (the bite stops use 4)
+PATCH_GROUP = 3  # hidden render group (as the bite stops)
+PATCH_RGBA = (0.2, 0.5, 0.9, 0.4)
+
+
+@dataclass(frozen=True)
+class ContactOptions:
+    """How the bone contact patches are built and how stiff the contact is (SI units).
+
+    reach: bone faces farther than this from the tongue's rest surface get no patch (m).
+    patch_size: voxel edge that groups faces into patches (m).
+    max_normal_angle: largest angle between two face normals of one patch (rad).
+    thickness: how far each patch's slab extends behind the surface, into the bone (m).
+    clearance: faces closer than this to the tongue's rest surface get no patch (m); must exceed
+        the flex vertex radius plus ``margin``.
+    attach_exclusion: faces closer than this to tongue nodes attached to the same bone get no
+        patch (m).
+    margin: contact margin of the patch geoms (m): contacts are generated this far before touching.
+    solref, solimp: MuJoCo contact softness of the patches (time constant s, damping ratio; impedance).
+    bones: which rigid parts get patches.
+    """
+
+    reach: float = 0.018
+    patch_size: float = 0.004
+    max_normal_angle: float = np.deg2rad(50.0)
+    thickness: float = 0.002
+    clearance: float = 0.001
+    attach_exclusion: float = 0.004
+    margin: float = 0.0
+    solref: tuple[float, float] = (0.01, 1.0)
+    solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.0005, 0.5, 2.0)
+    bones: tuple[str, ...] = ("maxilla", "jaw")
+
+
+@dataclass
+class ContactReport:
+    """What :func:`add_tongue_contacts` added.
+
+    n_geoms: patch geoms per bone. n_faces: bone faces covered per bone. excluded: faces left out
+    per bone for being too close to the tongue or to its attached nodes. settings: the contact
+    parameters used. notes: one line per bone, also appended to the model index notes.
+    """
+
+    part: str
+    n_geoms: dict[str, int] = field(default_factory=dict)
+    n_faces: dict[str, int] = field(default_factory=dict)
+    excluded: dict[str, int] = field(default_factory=dict)
+    geoms: dict[str, list[str]] = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Patch:
+    """One convex patch: ``faces`` (indices into the bone mesh) and its hull points (body-local, m)."""
+
+    faces: np.ndarray
+    points: np.ndarray
+    normal: np.ndarray
+
+
+def soft_surface(template: Template, part: str) -> tuple[np.ndarray, np.ndarray]:
+    """Boundary triangles of a soft part's tet split at rest: (nodes (N,3) world m, faces (F,3))."""
+    soft = template.soft[part]
+    split = split_to_tets(soft.nodes, soft.cells)
+    nodes = split.all_nodes(soft.nodes)
+    tets = split.tets
+    tri = np.concatenate([tets[:, [1, 2, 3]], tets[:, [0, 3, 2]], tets[:, [0, 1, 3]], tets[:, [0, 2, 1]]])
+    key = np.sort(tri, axis=1)
+    _, inv, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return nodes, tri[count[inv.ravel()] == 1]
+
+
+def _face_geometry(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroids (F,3), unit normals (F,3) and areas (F,) of triangles."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    n = np.cross(b - a, c - a)
+    area = 0.5 * np.linalg.norm(n, axis=1)
+    return (a + b + c) / 3.0, n / np.maximum(2.0 * area, 1e-300)[:, None], area
+
+
+def distance_to_surface(points: np.ndarray, nodes: np.ndarray, faces: np.ndarray,
+                        cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact distance (m) and closest point of ``points`` to a triangle surface, for points within
+    ``cutoff`` of it; farther points get ``inf`` (and their closest surface node)."""
+    used = np.unique(faces)
+    tree = cKDTree(nodes[used])
+    dn, k = tree.query(points)
+    a, b, c = (nodes[faces[:, i]] for i in range(3))
+    longest = float(np.max([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
+                            np.linalg.norm(a - c, axis=1)]))
+    near = dn < cutoff + longest
+    dist = np.full(len(points), np.inf)
+    closest = nodes[used][k].copy()
+    if near.any():
+        q, d, _ = closest_points_on_mesh(points[near], nodes, faces)
+        dist[near] = d
+        closest[near] = q
+    dist[dist > cutoff] = np.inf
+    return dist, closest
+
+
+def select_faces(V_world: np.ndarray, F: np.ndarray, tongue: tuple[np.ndarray, np.ndarray],
+                 attached: np.ndarray, opts: ContactOptions) -> tuple[np.ndarray, int]:
+    """Indices of bone faces that get patches, and how many reachable faces were excluded.
+
+    ``V_world``: bone vertices at rest (m); ``tongue``: (nodes, faces) of the tongue rest surface;
+    ``attached``: (K,3) rest positions of tongue nodes attached to this bone.
+    """
+    cen, nrm, area = _face_geometry(V_world, F)
+    dist, closest = distance_to_surface(cen, *tongue, cutoff=opts.reach)
+    reachable = np.isfinite(dist) & (area > 0)
+    facing = ((closest - cen) * nrm).sum(axis=1) > 0.0
+    cand = reachable & facing
+    # a face whose nearest corner is inside the clearance also starts too close
+    vd, _ = distance_to_surface(V_world, *tongue, cutoff=opts.clearance)
+    too_close = (np.isfinite(vd[F])).any(axis=1) | (dist < opts.clearance)
+    if len(attached):
+        da, _ = cKDTree(attached).query(cen)
+        too_close |= da < opts.attach_exclusion
+    keep = cand & ~too_close
+    return np.flatnonzero(keep), int((cand & too_close).sum())
+
+
+def build_patches(V: np.ndarray, F: np.ndarray, faces: np.ndarray, opts: ContactOptions) -> list[Patch]:
+    """Group ``faces`` of mesh (V body-local m, F) into near-planar patches with slab hull points."""
+    cen, nrm, area = _face_geometry(V, F)
+    cell = np.floor(cen[faces] / opts.patch_size).astype(np.int64)
+    _, cell_id = np.unique(cell, axis=0, return_inverse=True)
+    cos_max = np.cos(opts.max_normal_angle / 2.0)  # about a seed normal: pairs differ by <= max angle
+    patches: list[Patch] = []
+    for c in range(int(cell_id.max()) + 1 if len(faces) else 0):
+        left = faces[cell_id.ravel() == c]
+        while len(left):
+            seed = left[np.argmax(area[left])]
+            member = nrm[left] @ nrm[seed] >= cos_max
+            group = left[member]
+            left = left[~member]
+            n = (nrm[group] * area[group, None]).sum(axis=0)
+            n /= np.linalg.norm(n)
+            pts = V[np.unique(F[group])]
+            patches.append(Patch(group, np.concatenate([pts, pts - opts.thickness * n]), n))
+    return patches
+
+
+def _bone_frame(template: Template, bone: str) -> np.ndarray:
+    return np.asarray(template.rigid[bone].pose, float)
+
+
+def _attached_nodes(template: Template, part: str, bone: str) -> np.ndarray:
+    """Rest positions (K,3) of the nodes of ``part`` rigidly attached to ``bone``."""
+    idx = [int(n) for a in template.attachments.values()
+           if a.part == part and a.kind == "rigid" and a.target == bone for n in a.nodes]
+    return template.soft[part].nodes[idx] if idx else np.zeros((0, 3))
+
+
+def add_tongue_contacts(spec: mujoco.MjSpec, template: Template, index_notes: list[str], *,
+                        part: str = "tongue", opts: ContactOptions | None = None) -> ContactReport:
+    """Add frictionless contact between the flex ``part`` and the oral surfaces of the bones.
+
+    Call after the soft parts are added (the flex named ``part`` must exist). Sets the flex's
+    contact bits (``contype=CONTACT_TONGUE``, ``conaffinity=0``, ``condim=1``,
+    ``selfcollide=none``) and adds one mesh asset + geom per patch (``<bone>_contact<k>``). Bones
+    absent from the template are skipped. Appends a summary line per bone to ``index_notes``.
+    """
+    opts = opts or ContactOptions()
+    report = ContactReport(part=part, settings={
+        "contype_bit": CONTACT_TONGUE, "condim": 1, "margin_m": opts.margin, "solref": list(opts.solref),
+        "solimp": list(opts.solimp), "reach_m": opts.reach, "patch_size_m": opts.patch_size,
+        "thickness_m": opts.thickness, "clearance_m": opts.clearance,
+        "attach_exclusion_m": opts.attach_exclusion, "group": PATCH_GROUP})
+    flex = next((f for f in spec.flexes if f.name == part), None)
+    if flex is None or part not in template.soft:
+        report.notes.append(f"contacts: no flex '{part}', nothing added")
+        index_notes += report.notes
+        return report
+    flex.contype = CONTACT_TONGUE
+    flex.conaffinity = 0
+    flex.condim = 1
+    flex.selfcollide = mujoco.mjtFlexSelf.mjFLEXSELF_NONE
+    flex.margin = opts.margin
+    flex.solref = list(opts.solref)
+    flex.solimp = list(opts.solimp)
+    tongue = soft_surface(template, part)
+    for bone in opts.bones:
+        if bone not in template.rigid:
+            continue
+        rigid = template.rigid[bone]
+        T = _bone_frame(template, bone)
+        V = np.asarray(rigid.mesh.vertices, float)
+        F = np.asarray(rigid.mesh.faces)
+        Vw = V @ T[:3, :3].T + T[:3, 3]
+        faces, n_excl = select_faces(Vw, F, tongue, _attached_nodes(template, part, bone), opts)
+        patches = build_patches(V, F, faces, opts)
+        body = spec.worldbody if rigid.fixed else spec.body(bone)
+        names = []
+        for k, p in enumerate(patches):
+            pts = p.points @ T[:3, :3].T + T[:3, 3] if rigid.fixed else p.points  # world body: world coords
+            name = f"{bone}_contact{k}"
+            spec.add_mesh(name=name, uservert=pts.ravel().tolist())
+            g = body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name,
+                              contype=0, conaffinity=CONTACT_TONGUE, condim=1, group=PATCH_GROUP,
+                              margin=opts.margin, solref=list(opts.solref), solimp=list(opts.solimp),
+                              rgba=list(PATCH_RGBA), mass=0.0)
+            del g
+            names.append(name)
+        report.geoms[bone] = names
+        report.n_geoms[bone] = len(patches)
+        report.n_faces[bone] = int(len(faces))
+        report.excluded[bone] = n_excl
+        report.notes.append(
+            f"contacts: {part}-{bone}: {len(patches)} convex patch geoms over {len(faces)} faces within "
+            f"{opts.reach * 1e3:.0f} mm of the rest tongue ({n_excl} faces closer than "
+            f"{opts.clearance * 1e3:.1f} mm or near attached nodes left out); frictionless")
+    index_notes += report.notes
+    return report

@@ -1,0 +1,35 @@
+"""Smoke tests on the jaw-hyoid-tongue model (1053-node flex, 1596 actuators; ~30 ms per step)."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from converter import envs
+
+pytestmark = pytest.mark.slow
+
+
+def test_physics_is_the_compiled_snh_model(tongue_dir):
+    """Physics.from_folder gives model.mjb's material (SNH), not model.xml's plain SVK."""
+    phys = envs.Physics.from_folder(tongue_dir)
+    mjb = mujoco.MjModel.from_binary_path(str(tongue_dir / "model.mjb"))
+    svk = mujoco.MjModel.from_xml_path(str(tongue_dir / "model.xml"))
+    np.testing.assert_allclose(phys.model.ptr.flex_stiffness, mjb.flex_stiffness, rtol=1e-6, atol=1e-9)
+    assert not np.allclose(svk.flex_stiffness, mjb.flex_stiffness, rtol=1e-6)
+    assert phys.named.data.site_xpos["tongue_n869"].shape == (3,)
+
+
+@pytest.mark.parametrize("task", ["protrude", "posture"])
+def test_tongue_tasks_step(tongue_dir, task):
+    env = envs.load(tongue_dir, task, {"controls": "exciters", "bilateral": True})
+    ts = env.reset()
+    assert ts.observation["muscle_length"].shape == (51,)
+    if task == "protrude":
+        assert len(env.task.marker_names) == 9 and envs.episode_steps(env) == 40
+        rise = env.task.palate_targets[:, 2] - ts.observation["markers"][3:, 2]
+        assert np.all(rise > 0.003) and np.all(rise < 0.05)  # 3-50 mm below the hard palate
+    for _ in range(5):
+        ts = env.step(np.full(env.action_spec().shape, 0.05))
+        assert np.isfinite(ts.observation["markers"]).all() and 0 <= ts.reward <= 1
