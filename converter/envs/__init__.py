@@ -29,7 +29,8 @@ from converter.errors import InputError
 #: Task name -> task class.
 TASKS: dict[str, type[FrankTask]] = {"posture": Posture, "track": Track, "protrude": Protrude}
 
-_ENV_KEYS = ("time_limit", "n_sub_steps", "control_timestep", "physics_timestep", "flat_observation", "legacy_step")
+_ENV_KEYS = ("time_limit", "n_sub_steps", "control_timestep", "physics_timestep", "model_source", "flat_observation",
+             "legacy_step")
 
 
 def load(model_dir: str | Path, task: str, task_kwargs: dict | None = None,
@@ -43,7 +44,8 @@ def load(model_dir: str | Path, task: str, task_kwargs: dict | None = None,
         ``bilateral``, ``groups``, ``reward_bound``, ``reward_margin``, ``settle``, and per-task ones).
       environment_kwargs: ``time_limit`` (s; default the task's), ``n_sub_steps`` or
         ``control_timestep`` (s; default one physics step), ``physics_timestep`` (s; default the
-        model's), ``flat_observation``, ``legacy_step``. An episode has
+        model's), ``model_source`` (``auto``/``mjb``/``xml``, see :mod:`converter.envs.physics`),
+        ``flat_observation``, ``legacy_step``. An episode has
         ``round(time_limit / control_timestep)`` steps.
     """
     from converter.mjcf.export import load_index
@@ -56,7 +58,7 @@ def load(model_dir: str | Path, task: str, task_kwargs: dict | None = None,
     unknown = set(env_kwargs) - set(_ENV_KEYS)
     if unknown:
         raise InputError(f"unknown environment_kwargs {sorted(unknown)}; known: {', '.join(_ENV_KEYS)}")
-    physics = Physics.from_folder(folder, env_kwargs.pop("physics_timestep", None))
+    physics = Physics.from_folder(folder, env_kwargs.pop("physics_timestep", None), env_kwargs.pop("model_source", "auto"))
     info = ModelInfo(folder.resolve(), index, physics.model.ptr)
     try:
         task_obj = TASKS[task](info, **dict(task_kwargs or {}))

@@ -1,11 +1,19 @@
 """A dm_control ``Physics`` for frankmj model folders.
 
-Loading: the Physics is built from the compiled model of :func:`converter.mjcf.export.load_model`
-(``model.xml`` with the Stable Neo-Hookean flex material of ``model.json`` re-applied), wrapped with
-``dm_control.mujoco.wrapper.MjModel``. ``Physics.from_xml_path(model.xml)`` would silently give the
-Saint Venant-Kirchhoff material (MJCF cannot store SNH) and PyMJCF compiles flex models ~200x slower,
-so neither is used. Named indexing (``physics.named.data.site_xpos['marker_lowerincisor']``,
-``physics.named.data.qpos['jaw_hinge']``) works on this Physics like on any other.
+Loading (``source``):
+
+* ``"mjb"``: ``model.mjb``, the compiled model exactly as ``export-mjcf`` wrote it (Stable Neo-Hookean
+  flex material included; 0.05 s for the tongue model);
+* ``"xml"``: :func:`converter.mjcf.export.load_model`, i.e. ``model.xml`` recompiled with the SNH
+  material of ``model.json`` re-applied (0.4 s). MJCF rounds coordinates, so per-tet stiffnesses
+  differ from the ``.mjb`` by up to ~1e-3 relative;
+* ``"auto"`` (default): ``model.mjb`` when it exists and loads with this MuJoCo and matches
+  ``model.json``'s nq/nv/nu, else ``"xml"``.
+
+Never ``Physics.from_xml_path(model.xml)`` (silently the Saint Venant-Kirchhoff material: MJCF cannot
+store SNH), nor PyMJCF (compiles flex models ~200x slower). Named indexing
+(``physics.named.data.site_xpos['marker_lowerincisor']``, ``physics.named.data.qpos['jaw_hinge']``)
+works on this Physics like on any other.
 
 Warnings: MuJoCo 4's flex solver raises ``mjWARN_INERTIA`` ("flex stiffness too ill-conditioned for
 the effective-metric block preconditioner") on most steps of the tongue model; it changes positions
@@ -26,10 +34,38 @@ from dm_control import mujoco as dm_mujoco
 from dm_control.mujoco import wrapper
 from dm_control.rl import control
 
+from converter.errors import InputError
+
 #: MuJoCo warnings that do not invalidate the state of a frankmj model (see the module docstring).
 BENIGN_WARNINGS = (mujoco.mjtWarning.mjWARN_INERTIA,)
 
 log = logging.getLogger(__name__)
+
+SOURCES = ("auto", "mjb", "xml")
+
+
+def load_compiled(folder: str | Path, source: str = "auto") -> mujoco.MjModel:
+    """The compiled ``MjModel`` of a model folder from ``model.mjb`` or ``model.xml`` (module docstring)."""
+    from converter.mjcf.export import load_index, load_model
+
+    if source not in SOURCES:
+        raise InputError(f"model source must be one of {', '.join(SOURCES)}, not {source!r}")
+    folder = Path(folder)
+    index = load_index(folder)
+    mjb = folder / "model.mjb"
+    if source in ("auto", "mjb"):
+        try:
+            model = mujoco.MjModel.from_binary_path(str(mjb))
+        except Exception as exc:  # missing, or written by another MuJoCo version
+            if source == "mjb":
+                raise InputError(f"{mjb}: cannot load ({exc})") from None
+            log.info("loading model.xml: %s does not load (%s)", mjb, exc)
+        else:
+            sizes = (model.nq, model.nv, model.nu)
+            if source == "mjb" or sizes == tuple(index.get(k, s) for k, s in zip(("nq", "nv", "nu"), sizes)):
+                return model
+            log.warning("%s does not match model.json (nq, nv, nu); loading model.xml", mjb)
+    return load_model(folder)
 
 
 class Physics(dm_mujoco.Physics):
@@ -38,15 +74,15 @@ class Physics(dm_mujoco.Physics):
     benign_warnings: int = 0
 
     @classmethod
-    def from_folder(cls, folder: str | Path, timestep: float | None = None) -> "Physics":
-        """Physics of a model folder written by ``frankmj export-mjcf`` (SNH material re-applied).
+    def from_folder(cls, folder: str | Path, timestep: float | None = None, source: str = "auto") -> "Physics":
+        """Physics of a model folder written by ``frankmj export-mjcf`` (see the module docstring).
 
         ``timestep`` (s) overrides the model's physics time step (``model.opt.timestep``).
         """
-        from converter.mjcf.export import load_model
-
-        model = load_model(folder)
+        model = load_compiled(folder, source)
         if timestep is not None:
+            if not timestep > 0:
+                raise InputError(f"physics time step must be > 0 s, not {timestep}")
             model.opt.timestep = float(timestep)
         return cls.from_model(wrapper.MjModel(model))
 

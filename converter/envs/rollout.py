@@ -94,7 +94,7 @@ class _VideoRecorder:
         for p in env.task.target_positions(float(env.physics.data.time)):
             if scene.ngeom >= scene.maxgeom:
                 break
-            mj.mjv_initGeom(scene.geoms[scene.ngeom], int(mj.mjtGeom.mjGEOM_SPHERE), np.array([8e-4, 0, 0]),
+            mj.mjv_initGeom(scene.geoms[scene.ngeom], int(mj.mjtGeom.mjGEOM_SPHERE), np.array([1.5e-3, 0, 0]),
                             np.asarray(p, float), np.eye(3).ravel(), np.array([0.1, 0.9, 0.2, 0.8], np.float32))
             scene.ngeom += 1
         self.frames.append(self.renderer.render().copy())

@@ -21,7 +21,7 @@ the other side of ``a0_j`` where ``a0_j + delta > 1`` so no control is clamped).
 ``mj_step1`` plus (nc + 1) ``mj_step2`` per inverse step, and the same step is then finished with
 the chosen ``a`` (so the derivative work includes the real step's ``mj_step2`` for the base point).
 
-Accuracy (measured; see ``tests/inverse/test_linearize.py`` and the report of issue 6):
+Accuracy (measured with mujoco 4.0.1; ``tests/inverse/test_linearize.py``):
 
 * Fixed-gain actuators (the constant-force tongue fibres): ``qvel_next`` is affine in ctrl up to
   the solver tolerance, so the secant is exact for any ``a`` (not only near ``a0``).
@@ -31,6 +31,15 @@ Accuracy (measured; see ``tests/inverse/test_linearize.py`` and the report of is
   over u 0 -> 1). The secant is then exact only at ``a0`` and ``a0 + delta e_j``; the tracker
   re-linearises every step around the previous activations (and optionally once more around the QP
   solution, ``relinearize=1``), which makes the error second order in the per-step change of ``a``.
+  Measured on jaw_hyoid (14 bilateral Peck controls, tangent at a0): the error of the predicted
+  change relative to the change is 0.33 / 0.034 / 0.0032 for |a - a0| = 0.1 / 0.01 / 0.001.
+* Contacts and joint limits (bite stops, the posterior TMJ wall) make the map piecewise affine: a
+  step whose contact set differs from the one at ``a0`` is mispredicted (seen while the jaw settles
+  on the bite stops in the first 0.1 s of the /a/ run, up to 0.03 m/s). A larger secant step
+  (``fd_delta = 0.05``) spans such switches better than the tangent.
+
+Cost on jaw_hyoid_tongue (nv 2502, nu 1596) on the shared 2-core box: mj_step1 ~7-10 ms, each
+column ~18-35 ms (``mj_copyData`` 0.8 ms + ``mj_step2``), i.e. 0.5-1.4 s for 23 columns.
 """
 
 from __future__ import annotations

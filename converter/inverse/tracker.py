@@ -8,7 +8,8 @@ At each step i (time t_i -> t_{i+1} = t_i + h) the activations a (nc,) solve
 * v_{i+1}(a) = v0 + H (a - a0): next-step marker velocities, affine in a
   (:mod:`converter.inverse.linearize`), re-linearised every step at a0 = a_prev (and, with
   ``relinearize = k``, k more times at the last QP solution: a few Gauss-Newton passes that remove
-  the Peck-muscle curvature).
+  the Peck-muscle curvature; on the tongue model it chatters when a bite contact switches, so the
+  shipped scenarios use 0).
 * Target velocity with position feedback (documented gain ``position_gain`` = beta):
 
       v* = (x*(t_{i+1}) - x*(t_i)) / h  +  beta (x*(t_i) - x_i) / h

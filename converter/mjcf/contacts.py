@@ -34,7 +34,7 @@ import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 
-from converter.geometry import closest_points_on_mesh
+from converter.geometry import closest_point_on_triangles
 from converter.mjcf.tetsplit import split_to_tets
 from converter.template.model import Template
 
@@ -119,23 +119,67 @@ def _face_geometry(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return (a + b + c) / 3.0, n / np.maximum(2.0 * area, 1e-300)[:, None], area
 
 
-def distance_to_surface(points: np.ndarray, nodes: np.ndarray, faces: np.ndarray,
-                        cutoff: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact distance (m) and closest point of ``points`` to a triangle surface, for points within
-    ``cutoff`` of it; farther points get ``inf`` (and their closest surface node)."""
-    used = np.unique(faces)
-    tree = cKDTree(nodes[used])
-    dn, k = tree.query(points)
-    a, b, c = (nodes[faces[:, i]] for i in range(3))
-    longest = float(np.max([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
-                            np.linalg.norm(a - c, axis=1)]))
-    near = dn < cutoff + longest
+def closest_points_near(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
+                        cutoff: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact closest points of ``points`` (P,3) on a triangle mesh, for points within ``cutoff`` (m).
+
+    Only triangles whose bounding sphere lies within ``cutoff`` of a point are tested (a KD-tree on
+    the triangle centroids), so the cost follows the number of near pairs. Returns (closest (P,3),
+    distance (P,) with ``inf`` beyond ``cutoff``, face index (P,) with -1 beyond ``cutoff``).
+    """
+    points = np.asarray(points, float).reshape(-1, 3)
+    tri = np.asarray(vertices, float)[np.asarray(faces)]
+    cen = tri.mean(axis=1)
+    rad = float(np.linalg.norm(tri - cen[:, None], axis=2).max()) if len(tri) else 0.0
     dist = np.full(len(points), np.inf)
-    closest = nodes[used][k].copy()
+    best = np.zeros_like(points)
+    face = np.full(len(points), -1)
+    if not len(tri) or not len(points):
+        return best, dist, face
+    lists = cKDTree(cen).query_ball_point(points, cutoff + rad)
+    counts = np.fromiter((len(x) for x in lists), int, len(lists))
+    if counts.sum() == 0:
+        return best, dist, face
+    pi = np.repeat(np.arange(len(points)), counts)
+    fi = np.fromiter((f for x in lists for f in x), int, int(counts.sum()))
+    q = closest_point_on_triangles(points[pi], tri[fi, 0], tri[fi, 1], tri[fi, 2])
+    d = np.linalg.norm(q - points[pi], axis=1)
+    order = np.lexsort((d, pi))  # by point, nearest first
+    first = order[np.r_[True, pi[order][1:] != pi[order][:-1]]]
+    hit = d[first] <= cutoff
+    rows = pi[first][hit]
+    dist[rows], best[rows], face[rows] = d[first][hit], q[first][hit], fi[first][hit]
+    return best, dist, face
+
+
+def _sample_surface(nodes: np.ndarray, faces: np.ndarray, spacing: float) -> np.ndarray:
+    """Points on every triangle on a barycentric grid finer than ``spacing`` (m), vertices included."""
+    out = [nodes[np.unique(faces)]]
+    for a, b, c in nodes[faces]:
+        n = max(1, int(np.ceil(max(np.linalg.norm(b - a), np.linalg.norm(c - b), np.linalg.norm(a - c)) / spacing)))
+        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+        m = (i + j) <= n
+        u, v = i[m] / n, j[m] / n
+        out.append(a + u[:, None] * (b - a) + v[:, None] * (c - a))
+    return np.concatenate(out)
+
+
+def distance_to_surface(points: np.ndarray, nodes: np.ndarray, faces: np.ndarray,
+                        cutoff: float, exact_below: float, spacing: float = 0.001) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (m) and closest point of ``points`` to a triangle surface.
+
+    Exact below ``exact_below``; elsewhere approximated by the nearest of points sampled on the
+    surface every ``spacing`` (error below ``spacing``). Points farther than ``cutoff`` get ``inf``.
+    """
+    samples = _sample_surface(nodes, faces, spacing)
+    dist, k = cKDTree(samples).query(points, distance_upper_bound=cutoff + spacing)
+    closest = np.where(np.isfinite(dist)[:, None], samples[np.minimum(k, len(samples) - 1)], points)
+    near = dist < exact_below + spacing
     if near.any():
-        q, d, _ = closest_points_on_mesh(points[near], nodes, faces)
-        dist[near] = d
-        closest[near] = q
+        q, d, _ = closest_points_near(points[near], nodes, faces, exact_below + spacing)
+        ok = np.isfinite(d)
+        idx = np.flatnonzero(near)[ok]
+        dist[idx], closest[idx] = d[ok], q[ok]
     dist[dist > cutoff] = np.inf
     return dist, closest
 
@@ -148,12 +192,12 @@ def select_faces(V_world: np.ndarray, F: np.ndarray, tongue: tuple[np.ndarray, n
     ``attached``: (K,3) rest positions of tongue nodes attached to this bone.
     """
     cen, nrm, area = _face_geometry(V_world, F)
-    dist, closest = distance_to_surface(cen, *tongue, cutoff=opts.reach)
+    dist, closest = distance_to_surface(cen, *tongue, cutoff=opts.reach, exact_below=opts.clearance)
     reachable = np.isfinite(dist) & (area > 0)
     facing = ((closest - cen) * nrm).sum(axis=1) > 0.0
     cand = reachable & facing
     # a face whose nearest corner is inside the clearance also starts too close
-    vd, _ = distance_to_surface(V_world, *tongue, cutoff=opts.clearance)
+    _, vd, _ = closest_points_near(V_world, *tongue, cutoff=opts.clearance)
     too_close = (np.isfinite(vd[F])).any(axis=1) | (dist < opts.clearance)
     if len(attached):
         da, _ = cKDTree(attached).query(cen)
@@ -237,12 +281,14 @@ def add_tongue_contacts(spec: mujoco.MjSpec, template: Template, index_notes: li
         for k, p in enumerate(patches):
             pts = p.points @ T[:3, :3].T + T[:3, 3] if rigid.fixed else p.points  # world body: world coords
             name = f"{bone}_contact{k}"
-            spec.add_mesh(name=name, uservert=pts.ravel().tolist())
-            g = body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name,
+            # names are set after creation: add_* with a name checks it against every element
+            mesh = spec.add_mesh(uservert=pts.ravel().tolist())
+            mesh.name = name
+            g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name,
                               contype=0, conaffinity=CONTACT_TONGUE, condim=1, group=PATCH_GROUP,
                               margin=opts.margin, solref=list(opts.solref), solimp=list(opts.solimp),
                               rgba=list(PATCH_RGBA), mass=0.0)
-            del g
+            g.name = name
             names.append(name)
         report.geoms[bone] = names
         report.n_geoms[bone] = len(patches)

@@ -14,8 +14,16 @@ from converter.template.model import SoftPart, Template
 THESIS_TEMPLATE_QUALITY = {
     # Tang 2017, Tables 3.2 and 3.6 (template column); eta in [0, 1]; None where not given.
     "tongue": {"eta_mean": 0.4872, "eta_min": 0.0, "n_eta_lt_0_1": 20, "jr_min": 0.0054},
-    "soft_palate": {"eta_mean": 0.7114, "eta_min": None, "n_eta_lt_0_1": None, "jr_min": None},
-    "face": {"eta_mean": 0.5388, "eta_min": None, "n_eta_lt_0_1": None, "jr_min": None},
+    "soft_palate": {"eta_mean": 0.7114, "eta_min": None, "n_eta_lt_0_1": 48, "jr_min": None},
+    "face": {"eta_mean": 0.5388, "eta_min": None, "n_eta_lt_0_1": 77, "jr_min": None},
+}
+THESIS_DIFFERENCES = {
+    "tongue": "FRANK's tongue posture differs slightly from both tongue.node and the rest posture "
+              "tongue_rest_il01.txt (measured here with the Verdict nodal hex shape).",
+    "soft_palate": "different mesh: the library's palateV2 polylines exist only in Java, so frankmj uses the "
+                   "older softPalate_adjustV1 mesh whose landmark muscles are data files; FRANK's palate mesh "
+                   "(eta_mean 71 %) is not in the library (palateV2 v9.3q gives 66.5 %).",
+    "face": "same mesh as FRANK (badinface_oop_csa_midsagittal); eta_mean agrees to 0.01 %.",
 }
 
 
@@ -86,6 +94,7 @@ def template_report(t: Template) -> dict:
             entry[f"quality_at_{cfg}"] = soft_part_quality(part, nodes)
         if name in THESIS_TEMPLATE_QUALITY:
             entry["thesis"] = THESIS_TEMPLATE_QUALITY[name]
+            entry["thesis_difference"] = THESIS_DIFFERENCES[name]
         soft[name] = entry
     rigid = {
         name: {"mass_kg": p.mass, "com_m": np.round(p.com, 7).tolist(), "fixed": p.fixed,
@@ -137,6 +146,7 @@ def format_report(r: dict) -> str:
                 lines.append(row(f"  @{key[11:]}", q))
         if "thesis" in e:
             lines.append(row("  thesis", e["thesis"]))
+            lines.append(f"    ({e['thesis_difference']})")
     lines += ["", "Rigid parts"]
     for name, e in r["rigid"].items():
         com = ", ".join(f"{c:.5f}" for c in e["com_m"])

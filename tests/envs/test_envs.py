@@ -187,3 +187,17 @@ def test_user_errors(jaw_hyoid_dir, tmp_path, jaw_opening_track):
     bad.write_bytes(b"not a zip")
     with pytest.raises(InputError, match="not a .npz"):
         envs.load(jaw_hyoid_dir, "track", {"trajectory": str(bad)})
+
+
+def test_model_sources(jaw_hyoid_dir, tmp_path):
+    import shutil
+
+    xml = envs.load(jaw_hyoid_dir, "posture", {}, {"model_source": "xml"})
+    mjb = envs.load(jaw_hyoid_dir, "posture", {}, {"model_source": "mjb"})
+    np.testing.assert_allclose(xml.reset().observation["markers"], mjb.reset().observation["markers"], atol=1e-6)
+    copy = shutil.copytree(jaw_hyoid_dir, tmp_path / "nomjb", ignore=shutil.ignore_patterns("model.mjb", "envs_cache"))
+    assert envs.load(copy, "posture").physics.model.nu == 28  # auto falls back to model.xml
+    with pytest.raises(InputError, match="model.mjb"):
+        envs.load(copy, "posture", {}, {"model_source": "mjb"})
+    with pytest.raises(InputError, match="model source"):
+        envs.load(copy, "posture", {}, {"model_source": "urdf"})

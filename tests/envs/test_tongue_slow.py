@@ -12,13 +12,17 @@ pytestmark = pytest.mark.slow
 
 
 def test_physics_is_the_compiled_snh_model(tongue_dir):
-    """Physics.from_folder gives model.mjb's material (SNH), not model.xml's plain SVK."""
-    phys = envs.Physics.from_folder(tongue_dir)
+    """Both sources give the SNH material of model.mjb, never model.xml's plain SVK."""
     mjb = mujoco.MjModel.from_binary_path(str(tongue_dir / "model.mjb"))
     svk = mujoco.MjModel.from_xml_path(str(tongue_dir / "model.xml"))
-    np.testing.assert_allclose(phys.model.ptr.flex_stiffness, mjb.flex_stiffness, rtol=1e-6, atol=1e-9)
-    assert not np.allclose(svk.flex_stiffness, mjb.flex_stiffness, rtol=1e-6)
-    assert phys.named.data.site_xpos["tongue_n869"].shape == (3,)
+    ref = np.abs(mjb.flex_stiffness).max()
+    auto = envs.Physics.from_folder(tongue_dir)
+    xml = envs.Physics.from_folder(tongue_dir, source="xml")
+    np.testing.assert_array_equal(auto.model.ptr.flex_stiffness, mjb.flex_stiffness)  # auto = model.mjb
+    assert np.abs(xml.model.ptr.flex_stiffness - mjb.flex_stiffness).max() < 1e-2 * ref  # MJCF rounding
+    assert np.abs(svk.flex_stiffness - mjb.flex_stiffness).max() > 0.1 * ref  # a different material
+    for phys in (auto, xml):
+        assert phys.named.data.site_xpos["tongue_n869"].shape == (3,)
 
 
 @pytest.mark.parametrize("task", ["protrude", "posture"])

@@ -8,9 +8,14 @@ and world anchors, gravity, ``integrator="discrete"``, dt 5 ms.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import mujoco
 import numpy as np
 import pytest
+
+from converter.inverse.controls import ControlMap
+from converter.inverse.targets import TargetTrajectory
 
 NODES = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.02, 0.0], [0.0, 0.0, 0.02], [0.02, 0.02, 0.02]])
 TETS = [[0, 1, 2, 3], [1, 2, 3, 4]]
@@ -104,3 +109,38 @@ def tongue_handle(tongue_folder):
     from converter.sim.forward import ModelHandle
 
     return ModelHandle(load_model(tongue_folder), load_index(tongue_folder))
+
+
+def random_program(n_controls: int, end: float, rng: np.random.Generator, *, knots: float = 0.02,
+                   high: float = 0.3, active: np.ndarray | None = None):
+    """Piecewise-linear activations in [0, high] with a knot every ``knots`` s, starting from 0."""
+    tk = np.arange(0.0, end + knots, knots)
+    levels = rng.uniform(0.0, high, (len(tk), n_controls))
+    levels[0] = 0.0
+    if active is not None:
+        levels[:, ~active] = 0.0
+    return lambda t: np.array([np.interp(t, tk, levels[:, j]) for j in range(n_controls)])
+
+
+def forward_targets(m: mujoco.MjModel, controls: ControlMap, program, site_ids, names, parts, end: float):
+    """Simulate ``program`` from rest and record the sites (the issue's 'simulate it forward')."""
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    h = m.opt.timestep
+    n = int(round(end / h))
+    t, x, a = [0.0], [d.site_xpos[site_ids].copy()], [program(0.0)]
+    for _ in range(n):
+        u = program(d.time + h)
+        d.ctrl[:] = controls.ctrl(u)
+        mujoco.mj_step(m, d)
+        mujoco.mj_kinematics(m, d)
+        t.append(d.time)
+        x.append(d.site_xpos[site_ids].copy())
+        a.append(u)
+    return TargetTrajectory(np.array(t), np.array(x), names, parts, np.ones(len(names))), np.array(a)
+
+
+@pytest.fixture(scope="session")
+def programs():
+    """The random-program helpers: random_program(...) and forward_targets(...)."""
+    return SimpleNamespace(random_program=random_program, forward_targets=forward_targets)

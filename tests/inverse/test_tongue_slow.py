@@ -11,8 +11,6 @@ from converter.inverse.linearize import FiniteDifferenceLinearizer
 from converter.inverse.targets import dorsum_sites
 from converter.inverse.tracker import Tracker, TrackingConfig
 
-from test_tracker import forward_targets, random_program
-
 pytestmark = pytest.mark.slow
 
 TONGUE = ["GGP", "GGM", "GGA", "STY", "HG", "VERT", "TRANS", "SL"]
@@ -36,9 +34,11 @@ def test_tongue_fibre_map_is_affine_on_the_full_model(tongue_handle):
     sites = np.array([h.site_id[s] for s in ("tongue_n869", "tongue_n912", "tongue_n908")])
     d = mujoco.MjData(m)
     a_mid = np.full(controls.n, 0.05)
-    for k in range(10):
-        d.ctrl[:] = controls.ctrl(a_mid * k / 10)
+    for k in range(30):  # past the first 0.1 s, while the jaw still slides on the bite stops
+        d.ctrl[:] = controls.ctrl(a_mid * min(1.0, k / 10))
         mujoco.mj_step(m, d)
+    # a contact whose state changes with a makes the map piecewise affine: test away from contacts
+    assert not any(int(t) >= int(mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS) for t in d.efc_type)
     lin = FiniteDifferenceLinearizer(m, sites, controls, delta=1e-2)
     work = mujoco.MjData(m)
     mujoco.mj_copyData(work, m, d)
@@ -54,15 +54,15 @@ def test_tongue_fibre_map_is_affine_on_the_full_model(tongue_handle):
         assert rel < 1e-6, rel
 
 
-def test_random_tongue_program_is_recovered(tongue_handle):
+def test_random_tongue_program_is_recovered(tongue_handle, programs):
     h = tongue_handle
     m = h.model
     controls = build_control_map(h.index, h.actuator_id, m.nu, TONGUE + ["bi_ad"])
     names = dorsum_sites(m, h.index, 12) + ["marker_lowerincisor", "marker_ltmj", "marker_rtmj"]
     parts = ["tongue"] * 12 + ["jaw"] * 3
     sites = np.array([h.site_id[s] for s in names])
-    prog = random_program(controls.n, 0.06, np.random.default_rng(2), knots=0.02, high=0.2)
-    targets, _ = forward_targets(m, controls, prog, sites, names, parts, 0.06)
+    prog = programs.random_program(controls.n, 0.06, np.random.default_rng(2), knots=0.02, high=0.2)
+    targets, _ = programs.forward_targets(m, controls, prog, sites, names, parts, 0.06)
     res = Tracker(m, controls, sites, targets, TrackingConfig()).run()
     mean_mm = 1e3 * res.errors[1:].mean()
     print(f"full tongue random program: mean {mean_mm:.4f} mm, max {1e3 * res.errors.max():.4f} mm")

@@ -7,50 +7,21 @@ import numpy as np
 import pytest
 
 from converter.errors import InputError
-from converter.inverse.controls import ControlMap, build_control_map
+from converter.inverse.controls import build_control_map
 from converter.inverse.targets import TargetTrajectory
 from converter.inverse.tracker import Tracker, TrackingConfig, build_qp, solve_box_qp
 from converter.inverse.linearize import AffineMap
 from converter.sim.forward import ModelHandle
 
 
-def random_program(n_controls: int, end: float, rng: np.random.Generator, *, knots: float = 0.02,
-                   high: float = 0.3, active: np.ndarray | None = None):
-    """Piecewise-linear activations in [0, high] with a knot every ``knots`` s, starting from 0."""
-    tk = np.arange(0.0, end + knots, knots)
-    levels = rng.uniform(0.0, high, (len(tk), n_controls))
-    levels[0] = 0.0
-    if active is not None:
-        levels[:, ~active] = 0.0
-    return lambda t: np.array([np.interp(t, tk, levels[:, j]) for j in range(n_controls)])
-
-
-def forward_targets(m: mujoco.MjModel, controls: ControlMap, program, site_ids, names, parts, end: float):
-    """Simulate ``program`` from rest and record the sites (the issue's 'simulate it forward')."""
-    d = mujoco.MjData(m)
-    mujoco.mj_forward(m, d)
-    h = m.opt.timestep
-    n = int(round(end / h))
-    t, x, a = [0.0], [d.site_xpos[site_ids].copy()], [program(0.0)]
-    for _ in range(n):
-        u = program(d.time + h)
-        d.ctrl[:] = controls.ctrl(u)
-        mujoco.mj_step(m, d)
-        mujoco.mj_kinematics(m, d)
-        t.append(d.time)
-        x.append(d.site_xpos[site_ids].copy())
-        a.append(u)
-    return TargetTrajectory(np.array(t), np.array(x), names, parts, np.ones(len(names))), np.array(a)
-
-
-def test_random_program_is_recovered_on_the_synthetic_flex(synthetic):
+def test_random_program_is_recovered_on_the_synthetic_flex(synthetic, programs):
     m, index = synthetic
     h = ModelHandle(m, index)
     controls = build_control_map(index, h.actuator_id, m.nu, ["f0", "f1", "f2", "f3"])
     names = [f"n{i}" for i in range(1, 5)]
     sites = np.array([h.site_id[s] for s in names])
-    prog = random_program(controls.n, 0.1, np.random.default_rng(7), high=1.0)
-    targets, a_true = forward_targets(m, controls, prog, sites, names, ["blob"] * 4, 0.1)
+    prog = programs.random_program(controls.n, 0.1, np.random.default_rng(7), high=1.0)
+    targets, a_true = programs.forward_targets(m, controls, prog, sites, names, ["blob"] * 4, 0.1)
     cfg = TrackingConfig(wm=1.0, wa=1e-8, wd=0.0)
     res = Tracker(m, controls, sites, targets, cfg).run()
     assert res.stable
@@ -58,7 +29,7 @@ def test_random_program_is_recovered_on_the_synthetic_flex(synthetic):
     np.testing.assert_allclose(res.activations[1:], a_true[1:], atol=1e-3)
 
 
-def test_random_program_is_recovered_on_jaw_hyoid(jaw_hyoid_handle):
+def test_random_program_is_recovered_on_jaw_hyoid(jaw_hyoid_handle, programs):
     """Peck muscles, redundant controls: markers within 0.3 mm mean (activations need not be unique)."""
     h = jaw_hyoid_handle
     m = h.model
@@ -67,8 +38,8 @@ def test_random_program_is_recovered_on_jaw_hyoid(jaw_hyoid_handle):
     parts = ["jaw"] * 4 + ["hyoid"] * 2
     sites = np.array([h.site_id[s] for s in names])
     rng = np.random.default_rng(11)
-    prog = random_program(controls.n, 0.1, rng, high=0.2)
-    targets, a_true = forward_targets(m, controls, prog, sites, names, parts, 0.1)
+    prog = programs.random_program(controls.n, 0.1, rng, high=0.2)
+    targets, a_true = programs.forward_targets(m, controls, prog, sites, names, parts, 0.1)
     assert 1e3 * np.abs(targets.positions - targets.positions[0]).max() > 1.0  # it really moves
     res = Tracker(m, controls, sites, targets, TrackingConfig(relinearize=1)).run()
     assert res.stable and res.qp_failures == 0

@@ -63,3 +63,12 @@ def test_scenario_validation(tmp_path, handle):
 def test_protocol_ramp():
     p = Protocol(0.1, 0.3, 0.4)
     assert p.scale(0.05) == 0.0 and p.scale(0.2) == pytest.approx(0.5) and p.scale(0.35) == 1.0
+
+
+def test_vowel_u_retracts_the_tongue(handle):
+    scenario = load_scenario(SCENARIOS / "vowel_u.toml")
+    program = compile_program(scenario, handle.index, handle.actuator_id, handle.model.nu)
+    assert program.dropped == ["OOM"]  # the lips belong to the face, absent from this model
+    out = summary(handle, simulate(handle, program), program)
+    assert out["stable"] and out["inverted_tets"] == 0
+    assert out["tongue_dorsum_displacement_m"][0] > 2e-3  # styloglossus pulls the dorsum back (+x)
