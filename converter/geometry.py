@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 
 def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -40,26 +41,52 @@ def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: n
 
 
 def closest_points_on_mesh(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
-                           chunk: int = 2_000_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact closest points of ``points`` (P,3) on a triangle mesh, by brute force over all faces.
+                           k0: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact closest points of ``points`` (P,3) on a triangle mesh (``vertices`` (V,3), ``faces`` (F,3)).
 
-    Returns (closest (P,3), distance (P,), face index (P,)). Memory is bounded by processing
-    ``chunk`` point-face pairs at a time. Intended for up to ~1e4 points on meshes of ~1e4 faces.
+    An upper bound per point comes from the ``k0`` triangles with the nearest centroids; every
+    triangle whose lower bound |p - centroid| - radius does not exceed it (found with KD-tree ball
+    queries per triangle-size class) is then tested exactly with :func:`closest_point_on_triangles`,
+    so the result is the true nearest point. Returns (closest (P,3), distance (P,), face index (P,)).
     """
-    points = np.asarray(points, float).reshape(-1, 3)
-    tri = np.asarray(vertices, float)[np.asarray(faces)]
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    step = max(1, chunk // max(1, len(faces)))
-    best = np.empty_like(points)
-    dist = np.empty(len(points))
-    face = np.empty(len(points), dtype=int)
-    for s in range(0, len(points), step):
-        p = points[s:s + step, None, :]
-        q = closest_point_on_triangles(p, a[None], b[None], c[None])
-        d2 = ((q - p) ** 2).sum(-1)
-        k = d2.argmin(axis=1)
-        rows = np.arange(len(k))
-        best[s:s + step] = q[rows, k]
-        dist[s:s + step] = np.sqrt(d2[rows, k])
-        face[s:s + step] = k
-    return best, dist, face
+    v = np.asarray(vertices, float)
+    t = np.asarray(faces, np.int64)
+    pts = np.asarray(points, float).reshape(-1, 3)
+    tri = v[t]  # (F, 3, 3)
+    cen = tri.mean(1)
+    rad = np.linalg.norm(tri - cen[:, None], axis=2).max(1)
+    k = min(k0, len(t))
+    _, ic = cKDTree(cen).query(pts, k=k)
+    ic = ic.reshape(len(pts), -1)
+    q = closest_point_on_triangles(pts[:, None, :], tri[ic, 0], tri[ic, 1], tri[ic, 2])
+    upper = np.linalg.norm(q - pts[:, None, :], axis=2).min(1)
+    # candidate triangles by radius class: centroid within upper + radius of the class
+    pi_all: list[np.ndarray] = []
+    ti_all: list[np.ndarray] = []
+    edges = np.unique(np.quantile(rad, [0.5, 0.9, 0.99, 1.0]))
+    lo = -np.inf
+    for hi in edges:
+        members = np.where((rad > lo) & (rad <= hi))[0]
+        lo = hi
+        if not len(members):
+            continue
+        lists = cKDTree(cen[members]).query_ball_point(pts, upper * (1 + 1e-9) + 1e-12 + rad[members].max())
+        lens = np.fromiter((len(x) for x in lists), np.int64, len(lists))
+        if lens.sum() == 0:
+            continue
+        pi = np.repeat(np.arange(len(pts)), lens)
+        ti = members[np.concatenate([np.asarray(x, np.int64) for x in lists])]
+        keep = np.linalg.norm(pts[pi] - cen[ti], axis=1) - rad[ti] <= upper[pi] * (1 + 1e-9) + 1e-12
+        pi_all.append(pi[keep])
+        ti_all.append(ti[keep])
+    pi = np.concatenate(pi_all)
+    ti = np.concatenate(ti_all)
+    qq = closest_point_on_triangles(pts[pi], tri[ti, 0], tri[ti, 1], tri[ti, 2])
+    dd = np.linalg.norm(qq - pts[pi], axis=1)
+    order = np.lexsort((dd, pi))  # by point, nearest first
+    first = order[np.r_[True, pi[order][1:] != pi[order][:-1]]]
+    best = np.full(len(pts), np.inf)
+    best_p = np.zeros_like(pts)
+    best_t = np.zeros(len(pts), np.int64)
+    best[pi[first]], best_p[pi[first]], best_t[pi[first]] = dd[first], qq[first], ti[first]
+    return best_p, best, best_t

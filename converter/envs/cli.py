@@ -58,7 +58,7 @@ def cmd_rollout(args: argparse.Namespace) -> int:
         w, h = _size(args.video_size)
         video = VideoSpec(w, h, args.video_fps, args.camera, args.video_tendons)
     cfg = RolloutConfig(model_dir=args.model_dir, task=args.task, out_dir=args.out, policy=policy,
-                        policy_file=policy_file, episodes=args.episodes, seed=args.seed, workers=args.workers,
+                        policy_file=policy_file, policy_kwargs=_json_dict(args.policy_kwargs, "--policy-kwargs"), episodes=args.episodes, seed=args.seed, workers=args.workers,
                         task_kwargs=task_kwargs, environment_kwargs=env_kwargs, video=video)
     summary = rollout(cfg, show_progress=not args.json)
     if args.json:
@@ -81,6 +81,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--task", required=True, help="posture, track or protrude")
     p.add_argument("--policy", nargs="+", default=["zero"], metavar="POLICY",
                    help="zero (default), random, open-loop FILE (.npz: time, actions[, action_names]), or inverse")
+    p.add_argument("--policy-kwargs", help='policy options as JSON: random {"scale": 0.3}; inverse: '
+                   'converter.inverse TrackingConfig fields, e.g. {"wa": 0.01}')
     p.add_argument("--episodes", type=int, default=1, help="number of episodes (default 1)")
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed + i (default 0)")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")

@@ -86,9 +86,10 @@ class OpenLoopPolicy:
         if self.names is not None and self.names != tuple(names):
             raise InputError(f"{self.path}: action names {self.names[:4]}... differ from the environment's "
                              f"{tuple(names)[:4]}... (same controls/bilateral options?)")
+        self._data = env.physics.data
 
     def __call__(self, time_step) -> np.ndarray:
-        t = float(time_step.observation["time"][0])
+        t = float(self._data.time)  # (not the observation: it may be flattened)
         k = max(int(np.searchsorted(self.time, t + 1e-9, side="right")) - 1, 0)
         return self.actions[k]
 
@@ -172,10 +173,15 @@ class InversePolicy:
 
 def make_policy(kind: str, file: str | Path | None = None, **kwargs) -> Policy:
     """A policy by name: ``zero``, ``random``, ``open-loop`` (needs ``file``) or ``inverse``."""
+    if kind in ("zero", "open-loop") and kwargs:
+        raise InputError(f"the {kind} policy takes no options (got {sorted(kwargs)})")
     if kind == "zero":
         return ZeroPolicy()
     if kind == "random":
-        return RandomPolicy(**kwargs)
+        try:
+            return RandomPolicy(**kwargs)
+        except TypeError as exc:
+            raise InputError(f"random policy: {exc}") from None
     if kind == "open-loop":
         if file is None:
             raise InputError("the open-loop policy needs an action file (--policy open-loop FILE)")

@@ -58,6 +58,7 @@ class RolloutConfig:
     out_dir: str
     policy: str = "zero"
     policy_file: str | None = None
+    policy_kwargs: dict = field(default_factory=dict)
     episodes: int = 1
     seed: int = 0
     workers: int = 1
@@ -124,6 +125,7 @@ def run_episode(env, policy, seed: int, out_dir: str | Path | None = None, index
     rec = _VideoRecorder(env, video) if video is not None else None
     obs = {k: [np.array(v, copy=True)] for k, v in ts.observation.items()}
     qpos, err = [env.physics.data.qpos.copy()], [env.task.marker_error(env.physics)]
+    times = [float(env.physics.data.time)]
     actions, rewards = [], []
     diverged, pending, k = None, 0, 0
     if rec:
@@ -141,6 +143,7 @@ def run_episode(env, policy, seed: int, out_dir: str | Path | None = None, index
         for key, v in ts.observation.items():
             obs[key].append(np.array(v, copy=True))
         qpos.append(env.physics.data.qpos.copy())
+        times.append(float(env.physics.data.time))
         err.append(env.task.marker_error(env.physics))
         if rec and k % rec.stride == 0:
             rec.capture(env)
@@ -160,7 +163,7 @@ def run_episode(env, policy, seed: int, out_dir: str | Path | None = None, index
     if out_dir is not None:
         out = Path(out_dir)
         arrays = {f"obs_{key}": np.stack(v) for key, v in obs.items()}
-        arrays.update(time=np.stack(obs["time"])[:, 0], qpos=np.stack(qpos), marker_error=np.array(err),
+        arrays.update(time=np.array(times), qpos=np.stack(qpos), marker_error=np.array(err),
                       actions=np.array(actions).reshape(k, env.task.action_map.size), rewards=np.array(rewards),
                       action_names=np.array(env.task.action_map.names), marker_names=np.array(env.task.marker_names))
         tmp = out / f".episode_{index:04d}.tmp.npz"
@@ -183,7 +186,7 @@ def _make(cfg: RolloutConfig):
     from converter.envs.policies import make_policy
 
     env = load(cfg.model_dir, cfg.task, cfg.task_kwargs, cfg.environment_kwargs)
-    return env, make_policy(cfg.policy, cfg.policy_file)
+    return env, make_policy(cfg.policy, cfg.policy_file, **cfg.policy_kwargs)
 
 
 def _worker_init(cfg: RolloutConfig, q) -> None:
@@ -243,7 +246,7 @@ def rollout(cfg: RolloutConfig, show_progress: bool = True) -> dict:
     total = sum(r["steps"] for r in results)
     summary = {
         "task": cfg.task, "model": str(Path(cfg.model_dir).resolve()), "policy": cfg.policy,
-        "policy_file": cfg.policy_file, "episodes": cfg.episodes, "seed": cfg.seed, "workers": workers,
+        "policy_file": cfg.policy_file, "policy_kwargs": cfg.policy_kwargs, "episodes": cfg.episodes, "seed": cfg.seed, "workers": workers,
         "task_kwargs": cfg.task_kwargs, "environment_kwargs": cfg.environment_kwargs,
         "video": asdict(cfg.video) if cfg.video else None,
         "steps_per_episode": steps, "control_timestep_s": ctrl_dt, "physics_timestep_s": phys_dt,

@@ -104,6 +104,11 @@ def simulate(h: ModelHandle, program: ActivationProgram, *, record_every: int = 
     frames: dict[str, list] = {k: [] for k in ("time", "qpos", "ctrl", "force", "len", "site", "vert")}
 
     def record() -> None:
+        # mj_step leaves positions-dependent quantities at the start of the step: recompute them at
+        # the new state so every frame is consistent with its qpos and time.
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_flex(m, d)
+        mujoco.mj_tendon(m, d)
         frames["time"].append(d.time)
         frames["qpos"].append(d.qpos.copy())
         frames["ctrl"].append(d.ctrl.copy())

@@ -201,3 +201,23 @@ def test_model_sources(jaw_hyoid_dir, tmp_path):
         envs.load(copy, "posture", {}, {"model_source": "mjb"})
     with pytest.raises(InputError, match="model source"):
         envs.load(copy, "posture", {}, {"model_source": "urdf"})
+
+
+def test_flat_observation_rollout(jaw_hyoid_dir, tmp_path):
+    from converter.envs.rollout import run_episode
+    from converter.envs.policies import RandomPolicy
+
+    env = envs.load(jaw_hyoid_dir, "posture", {}, {"flat_observation": True, "time_limit": 0.02})
+    ts = env.reset()
+    assert list(ts.observation) == ["observations"] and ts.observation["observations"].ndim == 1
+    result = run_episode(env, RandomPolicy(), seed=0, out_dir=tmp_path)
+    assert result["steps"] == 4 and np.load(tmp_path / "episode_0000.npz")["time"].shape == (5,)
+
+
+def test_settle_starts_from_a_cached_gravity_state(jaw_hyoid_dir):
+    env = envs.load(jaw_hyoid_dir, "posture", {"settle": 0.05})
+    rest = envs.load(jaw_hyoid_dir, "posture").reset().observation
+    first, second = env.reset().observation, env.reset().observation
+    assert first["time"][0] == 0.0 and env.physics.data.time == 0.0
+    assert not np.allclose(first["markers"], rest["markers"], atol=1e-7)  # the jaw sagged under gravity
+    np.testing.assert_array_equal(first["markers"], second["markers"])

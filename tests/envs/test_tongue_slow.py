@@ -37,3 +37,17 @@ def test_tongue_tasks_step(tongue_dir, task):
     for _ in range(5):
         ts = env.step(np.full(env.action_spec().shape, 0.05))
         assert np.isfinite(ts.observation["markers"]).all() and 0 <= ts.reward <= 1
+
+
+def test_inverse_policy_protrudes_the_tongue(tongue_dir):
+    """§5.2.1 on the template: the tracking QP raises the tongue to the palate (~45 s)."""
+    pytest.importorskip("converter.inverse.tracker", reason="needs converter.inverse (issue 6)")
+    from converter.envs.policies import InversePolicy, ZeroPolicy
+    from converter.envs.rollout import run_episode
+
+    env = envs.load(tongue_dir, "protrude", {"controls": "exciters", "bilateral": True})
+    zero = run_episode(env, ZeroPolicy(), seed=0)
+    inv = run_episode(env, InversePolicy(), seed=0)
+    assert inv["diverged"] is None
+    assert inv["return"] > zero["return"] + 10
+    assert inv["mean_marker_error_m"] < 0.5 * zero["mean_marker_error_m"]

@@ -28,29 +28,32 @@ def test_dorsum_selection_is_reproducible(tongue_handle):
 
 
 def test_tongue_fibre_map_is_affine_on_the_full_model(tongue_handle):
+    """Random tongue activations (jaw openers held at 0.1, so the jaw stays on its posterior wall and
+    the constraint set does not change): the constant-force columns predict a real step to 1e-6."""
     h = tongue_handle
     m = h.model
-    controls = build_control_map(h.index, h.actuator_id, m.nu, TONGUE)
+    controls = build_control_map(h.index, h.actuator_id, m.nu, TONGUE + ["bi_ad", "bi_pd"])
     sites = np.array([h.site_id[s] for s in ("tongue_n869", "tongue_n912", "tongue_n908")])
     d = mujoco.MjData(m)
     a_mid = np.full(controls.n, 0.05)
+    a_mid[-2:] = 0.1
     for k in range(30):  # past the first 0.1 s, while the jaw still slides on the bite stops
         d.ctrl[:] = controls.ctrl(a_mid * min(1.0, k / 10))
         mujoco.mj_step(m, d)
-    # a contact whose state changes with a makes the map piecewise affine: test away from contacts
-    assert not any(int(t) >= int(mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS) for t in d.efc_type)
     lin = FiniteDifferenceLinearizer(m, sites, controls, delta=1e-2)
     work = mujoco.MjData(m)
     mujoco.mj_copyData(work, m, d)
     amap = lin.linearize(work, a_mid)
     rng = np.random.default_rng(5)
     for _ in range(2):
-        a = rng.uniform(0, 0.3, controls.n)
+        a = a_mid.copy()
+        a[: len(TONGUE)] = rng.uniform(0, 0.3, len(TONGUE))
         e = mujoco.MjData(m)
         mujoco.mj_copyData(e, m, d)
         e.ctrl[:] = controls.ctrl(a)
         mujoco.mj_step(m, e)
         rel = np.linalg.norm(amap.predict_qvel(a) - e.qvel) / np.linalg.norm(e.qvel - amap.qvel0)
+        print(f"full tongue, random tongue activations: relative error {rel:.1e}")
         assert rel < 1e-6, rel
 
 

@@ -72,3 +72,14 @@ def test_vowel_u_retracts_the_tongue(handle):
     out = summary(handle, simulate(handle, program), program)
     assert out["stable"] and out["inverted_tets"] == 0
     assert out["tongue_dorsum_displacement_m"][0] > 2e-3  # styloglossus pulls the dorsum back (+x)
+
+
+def test_recorded_positions_match_recorded_qpos(handle):
+    program = ActivationProgram(Protocol(0.0, 0.05, 0.05), np.zeros(handle.model.nu), {}, [])
+    traj = simulate(handle, program)
+    m, d = handle.model, mujoco.MjData(handle.model)
+    d.qpos[:] = traj.qpos[-1]
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_flex(m, d)
+    np.testing.assert_allclose(traj.site_xpos[-1], d.site_xpos, atol=1e-12)
+    np.testing.assert_allclose(traj.flexvert_xpos[-1], d.flexvert_xpos, atol=1e-12)
