@@ -7,36 +7,40 @@ from scipy.spatial import cKDTree
 
 
 def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Exact closest points on triangles (a, b, c) to points ``p`` (all (..., 3), broadcast).
-
-    Region-based algorithm (Ericson, *Real-Time Collision Detection*, 5.1.5), vectorised.
-    """
+    """Closest points on triangles (a, b, c) to points p, all (..., 3) (Ericson, RTCD 5.1.5)."""
     ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = (ab * ap).sum(-1), (ac * ap).sum(-1)
+    d1 = np.einsum("...i,...i", ab, ap)
+    d2 = np.einsum("...i,...i", ac, ap)
     bp = p - b
-    d3, d4 = (ab * bp).sum(-1), (ac * bp).sum(-1)
+    d3 = np.einsum("...i,...i", ab, bp)
+    d4 = np.einsum("...i,...i", ac, bp)
     cp = p - c
-    d5, d6 = (ab * cp).sum(-1), (ac * cp).sum(-1)
+    d5 = np.einsum("...i,...i", ab, cp)
+    d6 = np.einsum("...i,...i", ac, cp)
     va = d3 * d6 - d5 * d4
     vb = d5 * d2 - d1 * d6
     vc = d1 * d4 - d3 * d2
     with np.errstate(divide="ignore", invalid="ignore"):
-        denom = 1.0 / (va + vb + vc)
-        v_in, w_in = vb * denom, vc * denom
-        t_ab = d1 / (d1 - d3)
-        t_ac = d2 / (d2 - d6)
-        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-    out = a + ab * v_in[..., None] + ac * w_in[..., None]
-    # edge and vertex regions, later assignments take precedence in the order below
-    region_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
-    out = np.where(region_bc[..., None], b + (c - b) * t_bc[..., None], out)
-    region_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-    out = np.where(region_ac[..., None], a + ac * t_ac[..., None], out)
-    region_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-    out = np.where(region_ab[..., None], a + ab * t_ab[..., None], out)
-    out = np.where(((d6 >= 0) & (d5 <= d6))[..., None], c, out)
-    out = np.where(((d3 >= 0) & (d4 <= d3))[..., None], b, out)
-    out = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, out)
+        denom = va + vb + vc
+        v = np.where(denom != 0, vb / denom, 0.0)
+        w = np.where(denom != 0, vc / denom, 0.0)
+        out = a + ab * v[..., None] + ac * w[..., None]  # interior
+        # edge regions
+        t_ab = np.where(d1 - d3 != 0, d1 / (d1 - d3), 0.0)
+        t_ac = np.where(d2 - d6 != 0, d2 / (d2 - d6), 0.0)
+        t_bc = np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0)
+    conds = [
+        (d1 <= 0) & (d2 <= 0),
+        (d3 >= 0) & (d4 <= d3),
+        (d6 >= 0) & (d5 <= d6),
+        (vc <= 0) & (d1 >= 0) & (d3 <= 0),
+        (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+        (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0),
+    ]
+    vals = [a, b, c, a + ab * t_ab[..., None], a + ac * t_ac[..., None], b + (c - b) * t_bc[..., None]]
+    # apply in reverse priority so the first matching condition wins
+    for cond, val in reversed(list(zip(conds, vals))):
+        out = np.where(cond[..., None], val, out)
     return out
 
 

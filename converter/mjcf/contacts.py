@@ -57,6 +57,7 @@ class ContactOptions:
         patch (m).
     margin: contact margin of the patch geoms (m): contacts are generated this far before touching.
     solref, solimp: MuJoCo contact softness of the patches (time constant s, damping ratio; impedance).
+    max_hull_vertices: MuJoCo ``maxhullvert`` of each patch mesh (-1: exact hull).
     bones: which rigid parts get patches.
     """
 
@@ -69,6 +70,7 @@ class ContactOptions:
     margin: float = 0.0
     solref: tuple[float, float] = (0.01, 1.0)
     solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.0005, 0.5, 2.0)
+    max_hull_vertices: int = -1
     bones: tuple[str, ...] = ("maxilla", "jaw")
 
 
@@ -284,6 +286,7 @@ def add_tongue_contacts(spec: mujoco.MjSpec, template: Template, index_notes: li
             # names are set after creation: add_* with a name checks it against every element
             mesh = spec.add_mesh(uservert=pts.ravel().tolist())
             mesh.name = name
+            mesh.maxhullvert = opts.max_hull_vertices
             g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name,
                               contype=0, conaffinity=CONTACT_TONGUE, condim=1, group=PATCH_GROUP,
                               margin=opts.margin, solref=list(opts.solref), solimp=list(opts.solimp),

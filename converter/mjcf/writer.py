@@ -59,6 +59,7 @@ VERTEX_BODY = "{part}_v{node}"
 NODE_BODY = "{part}_s{node}"
 CONTACT_STOP = 4  # contype/conaffinity bit for the bite stops
 _AXES = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
+ARENA_BASE, ARENA_BODIES, ARENA_PER_BODY = 512 << 20, 5000, 48 << 10  # bytes, bodies, bytes per extra body
 
 
 @dataclass
@@ -527,5 +528,10 @@ def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[m
                 pos = anchor.local if not part.fixed else part.pose[:3, :3] @ anchor.local + part.pose[:3, 3]
                 parent.add_site(name=site, pos=np.asarray(pos).tolist(), rgba=[1, 0.8, 0, 1], group=2)
                 index.markers[mname] = site
+    n_bodies = len(spec.bodies)
+    if n_bodies > ARENA_BODIES:
+        # The collision broadphase's scratch space grows with the number of bodies: the full face
+        # (~33k bodies) needs ~0.8 GB beyond the base arena.
+        spec.memory = max(int(spec.memory), ARENA_BASE + ARENA_PER_BODY * (n_bodies - ARENA_BODIES))
     index.notes += template.notes
     return spec, index

@@ -44,15 +44,16 @@ beta 0.055 s.
 
 from __future__ import annotations
 
-import re
-from pathlib import Path
-
 import numpy as np
 from numpy.typing import NDArray
 
 from converter.data import fetch
-from converter.errors import DataError, FormatError
-from converter.template.airway import embedded_points, locate_points
+from converter.errors import DataError
+from converter.io.ansys import read_ansys_mesh, read_ansys_nodes
+from converter.io.apdl import read_face_muscles
+from converter.io.attach import read_index_list
+from converter.io.volume import reoriented
+from converter.template.embed import embedded_points, locate_points
 from converter.template.model import (
     Anchor,
     Attachment,
@@ -64,7 +65,6 @@ from converter.template.model import (
     SoftPart,
     Template,
 )
-from converter.template.palate import ansys_ids_to_index, read_ansys_elems, read_ansys_nodes
 
 PART = "face"
 GEOM = "face/geometry/"
@@ -80,9 +80,6 @@ FIXED_LISTS = {
 }
 MIDSAGITTAL_TOL = 1e-4
 """|y| (m) below which a marker is mid-sagittal (ArtiSynth ``BadinFaceDemo.midsagittalTol``)."""
-
-HEX_REORDER = [3, 2, 1, 0, 7, 6, 5, 4]
-"""Stored ANSYS hex (I..P) -> positive hex: reversed face winding (L K J I P O N M)."""
 
 # Thesis Table A.2: abbreviation -> (full name, Fmax N, l0 m)
 TABLE_A2: dict[str, tuple[str, float, float]] = {
@@ -114,89 +111,33 @@ FACE_MATERIAL = Material(
 )
 
 # ---------------------------------------------------------------------------------------------
-# Readers (private; TODO: replace by converter.io.apdl.read_face_muscles / converter.io.attach)
-
-
-def read_int_list(path: str | Path) -> NDArray[np.int64]:
-    """Whitespace-separated integers, as stored."""
-    # TODO: replace by converter.io.attach.read_index_list
-    try:
-        return np.asarray(Path(path).read_text(encoding="utf-8").split(), np.int64)
-    except ValueError as exc:
-        raise FormatError(path, f"not a list of integers ({exc})") from None
-
-
-def read_face_macro(path: str | Path) -> list[tuple[str, list[list[int]]]]:
-    """Parse ``face_muscles_topology*.mac``: [(muscle abbreviation, fibres as marker-id lists)].
-
-    Uses ``ACTIV(m) = NAME`` for names, ``NB_FIBERS(m)``, ``NB_NODES_FIBER(m,f)`` and
-    ``FIBER(m,f,k) = id``; text after ``!`` is a comment.
-    """
-    # TODO: replace by converter.io.apdl.read_face_muscles
-    names: dict[int, str] = {}
-    nfib: dict[int, int] = {}
-    nnodes: dict[tuple[int, int], int] = {}
-    fib: dict[tuple[int, int, int], int] = {}
-    pat = {
-        "ACTIV": re.compile(r"^ACTIV\((\d+)\)\s*=\s*([A-Za-z_]\w*)"),
-        "NB_FIBERS": re.compile(r"^NB_FIBERS\((\d+)\)\s*=\s*(\d+)"),
-        "NB_NODES_FIBER": re.compile(r"^NB_NODES_FIBER\((\d+),(\d+)\)\s*=\s*(\d+)"),
-        "FIBER": re.compile(r"^FIBER\((\d+),(\d+),(\d+)\)\s*=\s*(\d+)"),
-    }
-    with open(path, encoding="latin-1") as fh:
-        for line in fh:
-            code = line.split("!", 1)[0].strip()
-            if not code:
-                continue
-            if m := pat["ACTIV"].match(code):
-                names[int(m[1])] = m[2]
-            elif m := pat["NB_FIBERS"].match(code):
-                nfib[int(m[1])] = int(m[2])
-            elif m := pat["NB_NODES_FIBER"].match(code):
-                nnodes[(int(m[1]), int(m[2]))] = int(m[3])
-            elif m := pat["FIBER"].match(code):
-                fib[(int(m[1]), int(m[2]), int(m[3]))] = int(m[4])
-    if not names or not nfib:
-        raise FormatError(path, "no ACTIV / NB_FIBERS definitions")
-    out = []
-    for mi in sorted(nfib):
-        if mi not in names:
-            raise FormatError(path, f"muscle {mi} has fibres but no ACTIV name")
-        fibres = []
-        for fi in range(1, nfib[mi] + 1):
-            n = nnodes.get((mi, fi))
-            if n is None:
-                raise FormatError(path, f"NB_NODES_FIBER({mi},{fi}) missing")
-            ids = [fib.get((mi, fi, k)) for k in range(1, n + 1)]
-            if any(i is None for i in ids):
-                raise FormatError(path, f"fibre ({mi},{fi}) lacks some of its {n} FIBER entries")
-            fibres.append([int(i) for i in ids])  # type: ignore[arg-type]
-        out.append((names[mi], fibres))
-    return out
-
-
-# ---------------------------------------------------------------------------------------------
 # Mesh
 
 
 def load_mesh() -> tuple[NDArray[np.float64], dict[str, NDArray[np.int64]]]:
     """Face nodes (m) and positive cells {"hex", "wedge"}.
 
-    Raises DataError when node ids are not 1..N or an element is neither a hex nor a K=L, O=P wedge.
+    The hexes, all stored with mirrored winding, are re-ordered to (L K J I P O N M) by
+    :func:`converter.io.volume.reoriented`; the wedges are positive as stored.
+
+    Raises DataError when node ids are not 1..N, an element is neither a hex nor a wedge, or the
+    stored orientation is not as described (every hex negative, every wedge positive).
     """
-    ids, xyz = read_ansys_nodes(fetch(MESH_NODE))
-    if not np.array_equal(ids, np.arange(1, len(ids) + 1)):
-        raise DataError(f"{MESH_NODE}: node ids are not 1..{len(ids)}")
-    conn = ansys_ids_to_index(ids, read_ansys_elems(fetch(MESH_ELEM)), MESH_ELEM)
-    n_distinct = np.array([len(set(r) - {-1}) for r in conn.tolist()])
-    hexes = conn[n_distinct == 8]
-    w = conn[n_distinct == 6]
-    if len(hexes) + len(w) != len(conn) or not (
-        np.array_equal(w[:, 2], w[:, 3]) and np.array_equal(w[:, 6], w[:, 7])
-    ):
-        raise DataError(f"{MESH_ELEM}: expected hexes and K=L, O=P wedges only")
-    cells = {"hex": hexes[:, HEX_REORDER].copy(), "wedge": w[:, [0, 1, 2, 4, 5, 6]].copy()}
-    return xyz, cells
+    mesh = read_ansys_mesh(fetch(MESH_NODE), fetch(MESH_ELEM))
+    if not np.array_equal(mesh.node_ids, np.arange(1, len(mesh.node_ids) + 1)):
+        raise DataError(f"{MESH_NODE}: node ids are not 1..{len(mesh.node_ids)}")
+    if set(mesh.cells) != {"hex", "wedge"}:
+        raise DataError(f"{MESH_ELEM}: expected hexes and wedges only, found {mesh.counts()}")
+    oriented, flipped = reoriented(mesh)
+    if not flipped["hex"].all() or flipped["wedge"].any():
+        raise DataError(
+            f"{MESH_ELEM}: expected every hex stored inverted and every wedge positive, found "
+            f"{int(flipped['hex'].sum())} of {len(flipped['hex'])} hexes and "
+            f"{int(flipped['wedge'].sum())} of {len(flipped['wedge'])} wedges inverted"
+        )
+    cells = {"hex": oriented.cells["hex"], "wedge": oriented.cells["wedge"]}  # hex first, as stored before (the first
+    # cell type that holds a point on a shared face embeds it)
+    return mesh.nodes, cells
 
 
 # ---------------------------------------------------------------------------------------------
@@ -216,7 +157,7 @@ def left_fibres() -> list[tuple[str, list[list[int]]]]:
     """
     markers = read_markers()
     out = []
-    for name, fibres in read_face_macro(fetch(MUSCLE_MACRO)):
+    for name, fibres in read_face_muscles(fetch(MUSCLE_MACRO)).items():
         if name == "MAS":
             continue
         if name not in TABLE_A2:
@@ -224,7 +165,7 @@ def left_fibres() -> list[tuple[str, list[list[int]]]]:
         kept: list[list[int]] = []
         for f in fibres:
             run: list[int] = []
-            for mid in f:
+            for mid in f.tolist():
                 if mid in markers and markers[mid][1] <= MIDSAGITTAL_TOL:
                     run.append(mid)
                     continue
@@ -311,7 +252,7 @@ def build_face(jaw_pose: NDArray[np.float64] | None = None) -> Template:
     """
     nodes, cells = load_mesh()
     n = len(nodes)
-    jaw_idx = read_int_list(fetch(JAW_ATTACH))
+    jaw_idx = read_index_list(fetch(JAW_ATTACH))
     if jaw_idx.min() < 0 or jaw_idx.max() >= n:
         raise DataError(f"{JAW_ATTACH}: 0-based indices outside 0..{n - 1}")
     jaw_idx = np.unique(jaw_idx)
@@ -328,7 +269,7 @@ def build_face(jaw_pose: NDArray[np.float64] | None = None) -> Template:
     taken = set(jaw_idx.tolist())
     overlaps: dict[str, int] = {}
     for name, path in FIXED_LISTS.items():
-        ids = np.unique(read_int_list(fetch(path)))
+        ids = np.unique(read_index_list(fetch(path)))
         if ids.min() < 1 or ids.max() > n:
             raise DataError(f"{path}: ANSYS node numbers outside 1..{n}")
         idx = ids - 1

@@ -52,7 +52,6 @@ default). ArtiSynth's palate models use E = 15 kPa, nu = 0.49 (``material="artis
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -60,8 +59,10 @@ from numpy.typing import NDArray
 
 from converter.data import fetch
 from converter.errors import DataError, FormatError
-from converter.quality import element_quality
-from converter.template.airway import embedded_points, locate_points
+from converter.io.amira import read_landmarks
+from converter.io.ansys import read_ansys_mesh
+from converter.io.volume import VolumeMesh, reoriented, signed_volumes
+from converter.template.embed import embedded_points, locate_points
 from converter.template.model import (
     Anchor,
     Attachment,
@@ -120,71 +121,8 @@ ARTISYNTH_MATERIAL = Material(
     "particle damping 1.0, stiffness damping 0.03",
 )
 
-_FLOAT = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
-
 # ---------------------------------------------------------------------------------------------
-# Readers (private; TODO: replace by converter.io.ansys / converter.io.amira once they exist)
-
-
-def read_ansys_nodes(path: str | Path) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """ANSYS ``.node``: (ids, xyz in file units). Floats parsed by regex (fixed-width safe)."""
-    # TODO: replace by converter.io.ansys.read_ansys_mesh
-    ids: list[int] = []
-    xyz: list[list[float]] = []
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for lineno, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            m = re.match(r"\s*(\d+)", line)
-            vals = _FLOAT.findall(line[m.end():]) if m else []
-            if m is None or len(vals) < 3:
-                raise FormatError(path, "expected 'id x y z'", lineno)
-            ids.append(int(m.group(1)))
-            xyz.append([float(v) for v in vals[:3]])
-    return np.asarray(ids, np.int64), np.asarray(xyz, np.float64)
-
-
-def read_ansys_elems(path: str | Path) -> NDArray[np.int64]:
-    """ANSYS ``.elem`` (linear elements, one 14-integer line each): (E, 14) as stored."""
-    # TODO: replace by converter.io.ansys.read_ansys_mesh
-    rows: list[list[int]] = []
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for lineno, line in enumerate(fh, 1):
-            tok = line.split()
-            if not tok:
-                continue
-            if len(tok) != 14:
-                raise FormatError(path, f"expected 14 integers, got {len(tok)}", lineno)
-            rows.append([int(t) for t in tok])
-    return np.asarray(rows, np.int64)
-
-
-def ansys_ids_to_index(ids: NDArray[np.int64], elems: NDArray[np.int64], path: str) -> NDArray[np.int64]:
-    """Map the 8 node-id columns of ANSYS element rows to 0-based node indices (0 stays -1)."""
-    lut = np.full(int(ids.max()) + 1, -1, np.int64)
-    lut[ids] = np.arange(len(ids))
-    cols = elems[:, :8]
-    if cols.max() > ids.max() or ((cols > 0) & (lut[np.clip(cols, 0, None)] < 0)).any():
-        raise FormatError(path, "element refers to a node id absent from the node file")
-    return np.where(cols > 0, lut[np.clip(cols, 0, None)], -1)
-
-
-def read_landmarks(path: str | Path) -> NDArray[np.float64]:
-    """AmiraMesh ASCII LandmarkSet, first set: (N, 3) in file units.
-
-    The ``define Markers N`` header is not trusted (landmarks_v4 palatopharyngeus files declare 23 /
-    22 markers but hold 17 / 16): every 3-number line after ``@1`` is read.
-    """
-    # TODO: replace by converter.io.amira.read_landmarks
-    text = Path(path).read_text(encoding="utf-8", errors="replace")
-    parts = re.split(r"^\s*@1\s*$", text, flags=re.M)
-    if len(parts) < 2:
-        raise FormatError(path, "no '@1' data section")
-    body = re.split(r"^\s*@\d+\s*$", parts[1], flags=re.M)[0]
-    pts = [[float(v) for v in ln.split()] for ln in body.splitlines() if ln.strip()]
-    if not pts or any(len(p) != 3 for p in pts):
-        raise FormatError(path, "landmark lines must hold 3 numbers")
-    return np.asarray(pts, np.float64)
+# Bundle files (the Amira landmarks and the ANSYS mesh are read by converter.io)
 
 
 def read_bundle(path: str | Path) -> NDArray[np.int64]:
@@ -211,32 +149,22 @@ def segment_chains(pairs: NDArray[np.int64]) -> list[list[int]]:
 # Mesh
 
 
-def orient_tets(nodes: NDArray[np.float64], tets: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
-    """Flip tets with negative signed volume (swap nodes 1 and 2), as ArtiSynth's readers do.
-
-    Returns (oriented tets, indices of flipped tets, indices of degenerate tets whose
-    |volume| <= 1e-9 of the mean volume).
-    """
-    q = element_quality(nodes, tets, "tet")
-    vol = q.volume
-    flat = np.where(np.abs(vol) <= 1e-9 * np.abs(vol).mean())[0]
-    neg = np.setdiff1d(np.where(vol < 0)[0], flat)
-    out = tets.copy()
-    out[neg] = out[neg][:, [0, 2, 1, 3]]
-    return out, neg, flat
-
-
 def load_mesh() -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
-    """adjustV1 nodes (m) and oriented tets; also the flipped and degenerate tet indices."""
-    ids, xyz = read_ansys_nodes(fetch(MESH_NODE))
-    rows = read_ansys_elems(fetch(MESH_ELEM))
-    conn = ansys_ids_to_index(ids, rows, MESH_ELEM)
-    n_distinct = np.array([len(set(r) - {-1}) for r in conn.tolist()])
-    if (n_distinct != 4).any():
-        raise DataError(f"{MESH_ELEM}: expected only tetrahedra")
-    nodes = xyz * MM
-    tets, flipped, flat = orient_tets(nodes, conn[:, :4])
-    return nodes, tets, flipped, flat
+    """adjustV1 nodes (m) and oriented tets; also the flipped and degenerate tet indices.
+
+    Tets with negative signed volume are flipped (nodes 1 <-> 2, as ArtiSynth's readers do) by
+    :func:`converter.io.volume.reoriented`; degenerate tets (|volume| <= 1e-9 of the mean volume)
+    are reported and kept as stored.
+    """
+    mesh = read_ansys_mesh(fetch(MESH_NODE), fetch(MESH_ELEM))
+    if set(mesh.cells) != {"tet"}:
+        raise DataError(f"{MESH_ELEM}: expected only tetrahedra, found {mesh.counts()}")
+    mesh = VolumeMesh(nodes=mesh.nodes * MM, cells=mesh.cells, cell_ids=mesh.cell_ids, node_ids=mesh.node_ids,
+                      source=mesh.source)
+    vol = signed_volumes(mesh)["tet"]
+    flat = np.where(np.abs(vol) <= 1e-9 * np.abs(vol).mean())[0]
+    oriented, flipped = reoriented(mesh)
+    return mesh.nodes, oriented.cells["tet"], np.flatnonzero(flipped["tet"]), flat
 
 
 # ---------------------------------------------------------------------------------------------
@@ -246,7 +174,11 @@ def load_mesh() -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int6
 def _landmark_set(stem: str, side: str) -> tuple[NDArray[np.float64], list[list[int]], str, str]:
     lm = f"{LANDMARK_DIR}/LM_{stem}_{side}.landmarkAscii"
     bd = f"{LANDMARK_DIR}/LM_{stem}_{side}.bundle"
-    pts = read_landmarks(fetch(lm)) * MM
+    # the palatopharyngeus files declare more markers than they hold (converter.io.amira)
+    sets = read_landmarks(fetch(lm), check_count=stem != "palatopharyngeus")
+    if len(sets) != 1:
+        raise DataError(f"{lm}: expected one landmark set, found {len(sets)}")
+    pts = sets[0] * MM
     pairs = read_bundle(fetch(bd))
     if pairs.max() >= len(pts):
         raise DataError(f"{bd} refers to landmark {pairs.max()} of {len(pts)}")
