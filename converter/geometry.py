@@ -7,7 +7,11 @@ from scipy.spatial import cKDTree
 
 
 def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Closest points on triangles (a, b, c) to points p, all (..., 3) (Ericson, RTCD 5.1.5)."""
+    """Exact closest points on triangles (a, b, c) to points ``p`` (all (..., 3), broadcast).
+
+    Region-based algorithm (Ericson, *Real-Time Collision Detection*, 5.1.5), vectorised. Divisions
+    by zero (degenerate triangles) fall back to the first vertex of the edge / triangle.
+    """
     ab, ac, ap = b - a, c - a, p - a
     d1 = np.einsum("...i,...i", ab, ap)
     d2 = np.einsum("...i,...i", ac, ap)

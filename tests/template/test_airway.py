@@ -1,4 +1,4 @@
-"""Airway skinning (thesis eq. 2.7) and the shared geometry helpers."""
+"""Airway skinning (thesis eq. 2.7) and the geometry helpers it uses (converter.geometry, template.embed)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ import pytest
 
 from converter.data import fetch
 from converter.errors import DataError
-from converter.template import airway
+from converter.geometry import closest_point_on_triangles, closest_points_on_mesh
+from converter.io.surface import read_surface
+from converter.template import airway, embed
 from converter.template.model import Material, Provenance, RigidPart, SoftPart, SurfaceMesh, Template
 
 needs_data = pytest.mark.skipif(not os.environ.get("FRANKMJ_ARTISYNTH_DIR"), reason="needs the local ArtiSynth library")
@@ -100,9 +102,9 @@ def test_closest_points_match_brute_force() -> None:
     f = rng.integers(0, 40, (60, 3))
     f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
     p = rng.normal(size=(200, 3)) * 2
-    _, d, _ = airway.closest_points_on_mesh(v, f, p)
+    _, d, _ = closest_points_on_mesh(p, v, f)
     # brute force: dense sampling bound plus the exact routine on every triangle
-    q = airway._closest_on_triangles(p[:, None], v[f][None, :, 0], v[f][None, :, 1], v[f][None, :, 2])
+    q = closest_point_on_triangles(p[:, None], v[f][None, :, 0], v[f][None, :, 1], v[f][None, :, 2])
     brute = np.linalg.norm(q - p[:, None], axis=2).min(1)
     assert np.allclose(d, brute)
     bary = rng.dirichlet(np.ones(3), (len(f), 50))
@@ -114,13 +116,13 @@ def test_shape_functions_partition_of_unity() -> None:
     rng = np.random.default_rng(1)
     for kind in ("tet", "wedge", "hex"):
         xi = rng.uniform(-0.3, 0.3, (20, 3)) + (0.3 if kind != "hex" else 0.0)
-        n = airway.shape_functions(kind, xi)
-        assert np.allclose(n.sum(1), 1.0) and np.allclose(airway.shape_derivatives(kind, xi).sum(1), 0.0)
+        n = embed.shape_functions(kind, xi)
+        assert np.allclose(n.sum(1), 1.0) and np.allclose(embed.shape_derivatives(kind, xi).sum(1), 0.0)
 
 
 @needs_data
 def test_read_airway_obj() -> None:
-    m = airway.read_obj(fetch(airway.AIRWAY_OBJ))
+    m = read_surface(fetch(airway.AIRWAY_OBJ))  # texture seams must not split vertices
     assert m.vertices.shape == (8064, 3) and m.faces.shape == (15315, 3)  # notes §6
     assert np.allclose(m.vertices.min(0), [0.034, -0.0256, 0.041], atol=1e-3)
 
@@ -132,7 +134,7 @@ def test_real_airway_skin() -> None:
     from converter.template.palate import build_soft_palate
 
     def bone(name: str, path: str) -> RigidPart:
-        return rigid(name, airway.read_obj(fetch(path)))
+        return rigid(name, read_surface(fetch(path)))
 
     tpl = Template("t", rigid={
         "jaw": bone("jaw", "jawTongue/geometry/ubcjaw_symmetric_teethsmoothed.obj"),

@@ -11,8 +11,11 @@ import pytest
 
 from converter.data import fetch
 from converter.quality import element_quality, mesh_quality
+from converter.geometry import closest_points_on_mesh
+from converter.io.ansys import read_ansys_mesh
+from converter.io.attach import read_index_list
+from converter.io.surface import read_surface
 from converter.template import face
-from converter.template.airway import closest_points_on_mesh, read_obj
 from converter.template.model import EmbeddedPoint, SoftPart, Template
 
 pytestmark = pytest.mark.skipif(not os.environ.get("FRANKMJ_ARTISYNTH_DIR"), reason="needs the local ArtiSynth library")
@@ -42,9 +45,11 @@ def test_orientation_and_quality_table_3_6(part: SoftPart) -> None:
     assert q.n_inverted == 0 and q.jr_min > 0
     # thesis Table 3.6: face template eta_mean 53.88 %
     assert q.eta_mean * 100 == pytest.approx(53.88, abs=0.05)
-    # the stored hex order is mirrored: reversing our re-ordering makes every hex inverted
-    inv = np.argsort(face.HEX_REORDER)
-    assert element_quality(part.nodes, part.cells["hex"][:, inv], "hex").inverted.all()
+    # the stored hex order is mirrored: every stored hex is inverted, ours are (L K J I P O N M)
+    raw = read_ansys_mesh(fetch(face.MESH_NODE), fetch(face.MESH_ELEM))
+    assert element_quality(raw.nodes, raw.cells["hex"], "hex").inverted.all()
+    assert np.array_equal(part.cells["hex"], raw.cells["hex"][:, [3, 2, 1, 0, 7, 6, 5, 4]])
+    assert np.array_equal(part.cells["wedge"], raw.cells["wedge"]) and list(part.cells) == ["hex", "wedge"]
     assert "re-ordered" in part.inverted_handling
 
 
@@ -94,8 +99,8 @@ def test_jaw_attachment_pose(tpl: Template, part: SoftPart) -> None:
     att = tpl.attachments["face_jaw"]
     assert att.kind == "rigid" and att.target == "jaw" and len(att.nodes) == 329
     assert np.allclose(att.local, part.nodes[att.nodes])
-    jaw = read_obj(fetch("jawTongue/geometry/ubcjaw_symmetric.obj"))
-    _, d_loaded, _ = closest_points_on_mesh(jaw.vertices, jaw.faces, att.local)
+    jaw = read_surface(fetch("jawTongue/geometry/ubcjaw_symmetric.obj"))
+    _, d_loaded, _ = closest_points_on_mesh(att.local, jaw.vertices, jaw.faces)
     assert np.median(d_loaded) < 1e-3
     oracle = Path(os.environ["FRANKMJ_ARTISYNTH_DIR"]) / "oracle" / "assembly_sym.json"
     poses = json.loads(oracle.read_text())["bodies"]["jaw"]["other_poses"]
@@ -103,7 +108,7 @@ def test_jaw_attachment_pose(tpl: Template, part: SoftPart) -> None:
         T = np.array(poses[name])
         moved = face.build_face(jaw_pose=T).attachments["face_jaw"].local
         assert np.allclose(moved @ T[:3, :3].T + T[:3, 3], part.nodes[att.nodes], atol=1e-12)
-        _, d, _ = closest_points_on_mesh(jaw.vertices, jaw.faces, moved)
+        _, d, _ = closest_points_on_mesh(moved, jaw.vertices, jaw.faces)
         assert np.median(d) > np.median(d_loaded)  # the face was built against the loaded pose
 
 
@@ -111,7 +116,7 @@ def test_fixed_attachments(tpl: Template) -> None:
     # notes §3: edge 432, nose 120, zygomatic 6 (2 of them also jaw-attached; the jaw wins)
     a = tpl.attachments
     assert len(a["face_edge"].nodes) == 432 and len(a["face_nose"].nodes) == 120
-    listed = set((np.unique(face.read_int_list(fetch(face.FIXED_LISTS["face_zygomatic"]))) - 1).tolist())
+    listed = set((np.unique(read_index_list(fetch(face.FIXED_LISTS["face_zygomatic"]))) - 1).tolist())
     assert len(listed) == 6
     assert set(a["face_zygomatic"].nodes.tolist()) == listed - set(a["face_jaw"].nodes.tolist())
     sets = [set(a[k].nodes.tolist()) for k in ("face_jaw", "face_edge", "face_nose", "face_zygomatic")]
@@ -123,12 +128,3 @@ def test_exciters(tpl: Template) -> None:
     assert len(tpl.exciters) == 11
     for name, ex in tpl.exciters.items():
         assert ex.targets == [f"{name}_L", f"{name}_R"] and ex.structure == "face"
-
-
-def test_macro_parser(tmp_path: Path) -> None:
-    p = tmp_path / "m.mac"
-    p.write_text(
-        "ACTIV(1) = AAA ! x\nACTIV(2) = BBB\nNB_FIBERS(1)=1\nNB_FIBERS(2)=1\nNB_NODES_FIBER(1,1)= 2\n"
-        "NB_NODES_FIBER(2,1)=2\nFIBER(1,1,1)= 10\n!FIBER(1,1,2)= 99\nFIBER(1,1,2)= 11\nFIBER(2,1,1)=12\nFIBER(2,1,2)=13\n"
-    )
-    assert face.read_face_macro(p) == [("AAA", [[10, 11]]), ("BBB", [[12, 13]])]

@@ -11,8 +11,10 @@ import pytest
 
 from converter.data import fetch
 from converter.quality import element_quality, mesh_quality
+from converter.geometry import closest_points_on_mesh
+from converter.io.ansys import read_ansys_mesh
+from converter.io.surface import read_surface
 from converter.template import palate
-from converter.template.airway import read_obj, closest_points_on_mesh
 from converter.template.model import EmbeddedPoint, NodePoint, SoftPart, Template, WorldPoint, Material, Provenance
 
 pytestmark = pytest.mark.skipif(not os.environ.get("FRANKMJ_ARTISYNTH_DIR"), reason="needs the local ArtiSynth library")
@@ -43,11 +45,13 @@ def test_orientation_handling(part: SoftPart) -> None:
     ok = np.setdiff1d(np.arange(len(q.volume)), flat)
     assert (q.volume[ok] > 0).all()
     # the flipped tets were negative as stored
-    raw_ids, raw = palate.read_ansys_nodes(fetch(palate.MESH_NODE))
-    rows = palate.read_ansys_elems(fetch(palate.MESH_ELEM))
-    stored = palate.ansys_ids_to_index(raw_ids, rows, palate.MESH_ELEM)[:, :4]
-    vs = element_quality(raw * 1e-3, stored, "tet").volume
+    raw = read_ansys_mesh(fetch(palate.MESH_NODE), fetch(palate.MESH_ELEM))
+    stored = raw.cells["tet"]
+    vs = element_quality(raw.nodes * 1e-3, stored, "tet").volume
     assert (vs[folded] < 0).all() and ((vs < 0).sum() == len(folded))
+    assert np.array_equal(part.cells["tet"][folded], stored[folded][:, [0, 2, 1, 3]])  # nodes 1 <-> 2
+    keep = np.setdiff1d(np.arange(len(stored)), folded)
+    assert np.array_equal(part.cells["tet"][keep], stored[keep])
     rep = mesh_quality(part.nodes, part.cells)
     assert rep.n_inverted == len(flat)
     assert "folded" in part.inverted_handling
@@ -118,8 +122,8 @@ def test_left_right_mirror(tpl: Template, part: SoftPart) -> None:
 def test_attachments(tpl: Template, part: SoftPart) -> None:
     hard = tpl.attachments["soft_palate_maxilla"]
     assert hard.kind == "rigid" and hard.target == "maxilla" and np.allclose(hard.local, part.nodes[hard.nodes])
-    mx = read_obj(fetch("jawTongue/geometry/ubcmaxilla_symmetric.obj"))
-    _, d, _ = closest_points_on_mesh(mx.vertices, mx.faces, part.nodes[hard.nodes])
+    mx = read_surface(fetch("jawTongue/geometry/ubcmaxilla_symmetric.obj"))
+    _, d, _ = closest_points_on_mesh(part.nodes[hard.nodes], mx.vertices, mx.faces)
     assert np.median(d) < 2.5e-3  # the hard-palate edge sits on the maxilla (notes: 1.1-2.2 mm for palateV2)
     skull = tpl.attachments["soft_palate_skull_base"]
     assert skull.kind == "fixed" and (part.nodes[skull.nodes, 2] > 0.150).all()
@@ -155,8 +159,9 @@ def test_exciters(tpl: Template) -> None:
         assert ex.targets == [f"{name}_L", f"{name}_R"] and ex.gains == [1.0, 1.0]
 
 
-def test_landmark_reader_ignores_wrong_header(tmp_path: Path) -> None:
-    p = tmp_path / "x.landmarkAscii"
-    p.write_text("# AmiraMesh 3D ASCII 2.0\ndefine Markers 5\nMarkers { float[3] Coordinates } @1\n@1\n1 2 3\n4 5 6\n")
-    assert palate.read_landmarks(p).tolist() == [[1, 2, 3], [4, 5, 6]]
+def test_bundle_chains() -> None:
+    # the palatopharyngeus landmark files declare more markers than they hold (converter.io.amira)
+    for side, n in (("L", 17), ("R", 16)):
+        pts, chains, _, _ = palate._landmark_set("palatopharyngeus", side)
+        assert len(pts) == n and max(max(c) for c in chains) < n
     assert palate.segment_chains(np.array([[1, 2], [2, 3], [5, 6], [6, 0]])) == [[1, 2, 3], [5, 6, 0]]
