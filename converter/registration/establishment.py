@@ -36,13 +36,20 @@ from converter.registration.timing import ProgressFn, Timings, no_progress
 
 @dataclass(frozen=True)
 class EstablishmentConfig:
-    """Weight schedule of eq. 3.1 and the correspondence settings."""
+    """Weight schedule of eq. 3.1 and the correspondence settings.
+
+    ``project_targets``: the fixed targets ``t_c`` of eq. 3.5 are the points of the target surface
+    closest to the established positions (true), or the established positions themselves (false).
+    The established surface still carries the ASAP regularisation of the last weight (0.02), so it
+    lies ~0.5 mm off a real target; projecting makes ``t_c`` points of ``T`` as eq. 3.5 intends.
+    """
 
     w_start: float = 1.0
     w_step: float = 0.01
     w_min: float = 0.02
     rel_change: float = 0.1
     max_iterations: int = 400
+    project_targets: bool = True
     correspondence: CorrespondenceConfig = field(default_factory=CorrespondenceConfig)
 
 

@@ -155,15 +155,18 @@ class Lattice:
         vals = np.tile(loc.ravel(), len(ctrl))
         return sp.csr_matrix((vals, (rows, cols)), shape=(self.n_control, self.n_control))
 
-    def jacobian_dets(self, control: FloatArray, samples: int = 3) -> FloatArray:
+    def jacobian_dets(self, control: FloatArray, samples: int = 3, cells: IntArray | None = None) -> FloatArray:
         """det of the deformation gradient at ``samples^3`` points per cell (cells,) x samples^3.
 
-        ``control`` (n_control, 3) are deformed control points. Includes cell corners for
-        ``samples >= 2``. Values are relative (1 for the undeformed lattice).
+        ``control`` (n_control, 3) are deformed control points; ``cells`` flat cell indices to
+        check (default all). Includes cell corners for ``samples >= 2``. Values are relative (1 for
+        the undeformed lattice).
         """
         s = np.linspace(0.0, 1.0, samples) if samples > 1 else np.array([0.5])
         s = np.clip(s, 1e-9, 1 - 1e-9)
-        cgrid = np.stack([g.ravel() for g in np.meshgrid(*[np.arange(c) for c in self.cells], indexing="ij")], axis=1)
+        if cells is None:
+            cells = np.arange(int(np.prod(self.cells)))
+        cgrid = np.stack(np.unravel_index(np.asarray(cells, dtype=np.int64), tuple(int(c) for c in self.cells)), axis=1)
         sgrid = np.stack([g.ravel() for g in np.meshgrid(s, s, s, indexing="ij")], axis=1)
         u = (cgrid[:, None, :] + sgrid[None, :, :]).reshape(-1, 3)
         x = self.from_lattice(u)

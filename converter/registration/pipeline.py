@@ -34,7 +34,8 @@ class RegistrationConfig:
 @dataclass
 class Established:
     """Step-1 outcome: fixed-target ``pairs`` per reference component (over its nodes) and the
-    registered RC surfaces ``surfaces`` (node positions, m; non-surface nodes unchanged)."""
+    registered RC surfaces ``surfaces`` (node positions, m: surface nodes at their targets ``t_c``,
+    non-surface nodes unchanged)."""
 
     pairs: dict[str, Pairs]
     surfaces: dict[str, FloatArray]
@@ -103,10 +104,11 @@ def establish_pairs(
             res = establish(nodes[used], local[tri], c.target, ls, cfg, lm, c.name, progress)
             results[c.name] = res
             timings.merge(res.timings)
-            nodes[used] = res.positions
             with timings.measure("establish.pairs", -1, c.name):
                 cp = TriangleMeshIndex(c.target.vertices, c.target.faces).query(res.positions)
-                parts.append(fixed_target_pairs(used, res.positions, cp.normal, n, eps, ls))
+                goal = cp.point if cfg.project_targets else res.positions
+                parts.append(fixed_target_pairs(used, goal, cp.normal, n, eps, ls))
+            nodes[used] = goal
         if c.landmarks is not None and len(c.landmarks.indices):
             per = 1.0 / (max(len(parts[0].targets) if parts else 1, 1) * ls**2)
             parts.append(landmark_pairs(c.landmarks, n, per))

@@ -58,37 +58,69 @@ def boundary_vertices(n_vertices: int, faces: IntArray) -> NDArrayBool:
     return mask
 
 
-def _project_triangles(p: FloatArray, a: FloatArray, b: FloatArray, c: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Closest points on triangles (..., 3) to points p (..., 3); returns (point, barycentric)."""
-    ab, ac, ap = b - a, c - a, p - a
-    d00 = np.einsum("...i,...i->...", ab, ab)
-    d01 = np.einsum("...i,...i->...", ab, ac)
-    d11 = np.einsum("...i,...i->...", ac, ac)
-    d20 = np.einsum("...i,...i->...", ap, ab)
-    d21 = np.einsum("...i,...i->...", ap, ac)
-    den = np.maximum(d00 * d11 - d01 * d01, 1e-300)
-    v = (d11 * d20 - d01 * d21) / den
-    w = (d00 * d21 - d01 * d20) / den
+def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+@dataclass(frozen=True)
+class _FaceData:
+    """Per-face constants of the closest-point projection (computed once per mesh state)."""
+
+    a: FloatArray
+    ab: FloatArray
+    ac: FloatArray
+    d00: FloatArray
+    d01: FloatArray
+    d11: FloatArray
+    inv_den: FloatArray
+    inv_len2: FloatArray  # (F, 3) 1/|edge|^2 of edges ab, bc, ca
+
+    @staticmethod
+    def of(vertices: FloatArray, faces: IntArray) -> "_FaceData":
+        a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+        ab, ac = b - a, c - a
+        d00, d01, d11 = _dot(ab, ab), _dot(ab, ac), _dot(ac, ac)
+        inv_den = 1.0 / np.maximum(d00 * d11 - d01 * d01, 1e-300)
+        bc = c - b
+        inv_len2 = 1.0 / np.maximum(np.stack([d00, _dot(bc, bc), d11], axis=1), 1e-300)
+        return _FaceData(a, ab, ac, d00, d01, d11, inv_den, inv_len2)
+
+
+def _project_triangles(p: FloatArray, fd: _FaceData, face: IntArray) -> tuple[FloatArray, FloatArray]:
+    """Closest points on triangles ``face`` (...) to points p (..., 3); returns (point, barycentric)."""
+    a, ab, ac = fd.a[face], fd.ab[face], fd.ac[face]
+    ap = p - a
+    d20, d21 = _dot(ap, ab), _dot(ap, ac)
+    d00, d01, d11, inv = fd.d00[face], fd.d01[face], fd.d11[face], fd.inv_den[face]
+    v = (d11 * d20 - d01 * d21) * inv
+    w = (d00 * d21 - d01 * d20) * inv
     u = 1.0 - v - w
-    bary = np.stack([u, v, w], axis=-1)
     inside = (u >= 0) & (v >= 0) & (w >= 0)
-    best_pt = np.where(inside[..., None], a + v[..., None] * ab + w[..., None] * ac, np.nan)
-    best_d = np.where(inside, np.einsum("...i,...i->...", best_pt - p, best_pt - p), np.inf)
-    best_b = np.where(inside[..., None], bary, np.nan)
-    corners = (a, b, c)
-    for i, j in ((0, 1), (1, 2), (2, 0)):
-        e0, e1 = corners[i], corners[j]
-        e = e1 - e0
-        t = np.clip(np.einsum("...i,...i->...", p - e0, e) / np.maximum(np.einsum("...i,...i->...", e, e), 1e-300), 0, 1)
-        q = e0 + t[..., None] * e
-        dq = np.einsum("...i,...i->...", q - p, q - p)
-        better = dq < best_d
-        bb = np.zeros_like(bary)
-        bb[..., i] = 1 - t
-        bb[..., j] = t
-        best_pt = np.where(better[..., None], q, best_pt)
-        best_b = np.where(better[..., None], bb, best_b)
-        best_d = np.where(better, dq, best_d)
+    best_pt = a + v[..., None] * ab + w[..., None] * ac
+    diff = best_pt - p
+    best_d = np.where(inside, _dot(diff, diff), np.inf)
+    best_b = np.stack([u, v, w], axis=-1)
+    if not inside.all():
+        # edges ab, bc, ca in the local frame of vertex a: points a + s ab + t ac
+        inv_len2 = fd.inv_len2[face]
+        ends = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))
+        for k, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):
+            (si, ti), (sj, tj) = ends[i], ends[j]
+            e = (sj - si) * ab + (tj - ti) * ac
+            e0 = si * ab + ti * ac
+            t = np.clip(_dot(ap - e0, e) * inv_len2[..., k], 0.0, 1.0)
+            q = a + e0 + t[..., None] * e
+            dq_vec = q - p
+            dq = _dot(dq_vec, dq_vec)
+            better = dq < best_d
+            if not better.any():
+                continue
+            bb = np.zeros(best_b.shape)
+            bb[..., i] = 1 - t
+            bb[..., j] = t
+            best_pt = np.where(better[..., None], q, best_pt)
+            best_b = np.where(better[..., None], bb, best_b)
+            best_d = np.where(better, dq, best_d)
     return best_pt, best_b
 
 
@@ -103,6 +135,7 @@ class TriangleMeshIndex:
         self.normals = vertex_normals(self.vertices, self.faces)
         self.boundary = boundary_vertices(len(self.vertices), self.faces)
         self.vertex_faces = _vertex_face_table(len(self.vertices), self.faces)
+        self._faces = _FaceData.of(self.vertices, self.faces)
 
     def query(self, points: FloatArray, chunk: int = 4096) -> ClosestPoints:
         """Closest points on the mesh to ``points`` (Q, 3), processed ``chunk`` points at a time."""
@@ -118,11 +151,10 @@ class TriangleMeshIndex:
         cand = self.vertex_faces[nearest].reshape(len(points), -1)  # (Q, k*valence), -1 padded
         valid = cand >= 0
         safe = np.where(valid, cand, 0)
-        tri = self.faces[safe]  # (Q, C, 3)
-        p = np.broadcast_to(points[:, None, :], tri.shape[:2] + (3,))
-        pt, bary = _project_triangles(p, self.vertices[tri[..., 0]], self.vertices[tri[..., 1]], self.vertices[tri[..., 2]])
-        d2 = np.einsum("qci,qci->qc", pt - p, pt - p)
-        d2 = np.where(valid, d2, np.inf)
+        p = points[:, None, :]
+        pt, bary = _project_triangles(p, self._faces, safe)
+        diff = pt - p
+        d2 = np.where(valid, _dot(diff, diff), np.inf)
         best = np.argmin(d2, axis=1)
         rows = np.arange(len(points))
         face = safe[rows, best]

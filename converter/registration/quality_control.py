@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from converter.quality import mean_ratio
 from converter.registration.elements import ELEMENT_ORDER, IDEAL_ELEMENTS, FloatArray, IntArray
-from converter.registration.element_quality import element_eta_jr
 from converter.registration.rigid import proper_rotation
 
 
@@ -38,6 +38,7 @@ class QualityControlConfig:
     sigma_w: float = 0.25
     percentile: float = 10.0
     lambda_cap: float = 0.5
+    release_shape: bool = True
 
 
 IDEAL_TRIANGLE = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, np.sqrt(3.0) / 2, 0.0]])
@@ -78,6 +79,7 @@ class QualityControl:
     _ideal: list[FloatArray] = field(default_factory=list, init=False)
     _kinds: list[tuple[str, IntArray]] = field(default_factory=list, init=False)
     eta: FloatArray = field(default_factory=lambda: np.zeros(0), init=False)
+    factor: FloatArray = field(default_factory=lambda: np.zeros(0), init=False)
 
     def __post_init__(self) -> None:
         kinds = ("tri",) + ELEMENT_ORDER
@@ -97,13 +99,14 @@ class QualityControl:
         etas, ideals, scales = [], [], []
         for kind, conn in self._kinds:
             xe = x[conn]
-            eta = _triangle_eta(xe) if kind == "tri" else element_eta_jr(xe, kind)[0]
+            eta = _triangle_eta(xe) if kind == "tri" else mean_ratio(x, conn, kind)
             xi, s = fit_ideal_elements(xe, kind)
             etas.append(eta)
             ideals.append(xi)
             scales.append(s)
         self.eta = np.concatenate(etas)
         w, alpha = self.gaussian_factors(self.eta)
+        self.factor = w * alpha
         coef = w * alpha / np.concatenate(scales) ** 2 / max(self._count, 1)
         self._coef, self._ideal = [], []
         start = 0

@@ -144,10 +144,26 @@ def principal_frame(points: FloatArray) -> tuple[FloatArray, FloatArray]:
     return c, axes
 
 
-def _proper_axis_maps() -> list[FloatArray]:
-    """The 24 proper rotations permuting and flipping coordinate axes."""
+def _proper_axis_maps(variances: FloatArray | None = None, tie_ratio: float = 1.25) -> list[FloatArray]:
+    """Proper rotations permuting and flipping coordinate axes.
+
+    Without ``variances``: all 24. With the principal variances (decreasing) of both point sets:
+    the 4 sign flips of the identity assignment, plus the assignments swapping axes whose
+    variances are within ``tie_ratio`` of each other (in either set), where PCA cannot order them.
+    """
     out = []
+    allowed: set[tuple[int, ...]] | None = None
+    if variances is not None:
+        allowed = {(0, 1, 2)}
+        v = np.asarray(variances, dtype=float).reshape(-1, 3)
+        for i, j in ((0, 1), (1, 2), (0, 2)):
+            if np.any(v[:, i] <= tie_ratio * v[:, j]):
+                perm = [0, 1, 2]
+                perm[i], perm[j] = perm[j], perm[i]
+                allowed.add(tuple(perm))
     for perm in itertools.permutations(range(3)):
+        if allowed is not None and perm not in allowed:
+            continue
         for signs in itertools.product((1.0, -1.0), repeat=3):
             m = np.zeros((3, 3))
             m[np.arange(3), perm] = signs
@@ -156,31 +172,46 @@ def _proper_axis_maps() -> list[FloatArray]:
     return out
 
 
+def _principal_variances(points: FloatArray) -> FloatArray:
+    return np.sort(np.linalg.eigvalsh(np.cov((points - points.mean(axis=0)).T)))[::-1]
+
+
 def align_principal_axes(
     source: FloatArray,
     source_faces: IntArray,
     target: TriangleMeshIndex,
     icp_iterations: int = 8,
+    candidates: str = "pca",
+    samples: int = 500,
+    trim: float = 0.9,
 ) -> IcpResult:
     """Similarity taking a source surface onto a target surface from scratch.
 
-    Tries the 24 axis assignments between the principal frames (sizes matched by RMS radius),
-    refines each by a short scaled ICP, then refines the best one (lowest symmetric RMS) fully.
+    Candidate axis assignments between the principal frames (sizes matched by RMS radius):
+    ``"pca"`` - the 4 sign flips, plus swaps of axes PCA cannot order (see
+    :func:`_proper_axis_maps`); ``"all"`` - all 24. Each candidate is refined by a short, trimmed
+    (``trim``), scaled ICP of ``samples`` source points and scored by the symmetric trimmed RMS
+    (source to target plus target samples to the moved source); the best is refined fully.
     """
     cs, axs = principal_frame(source)
     ct, axt = principal_frame(target.vertices)
     rs = np.sqrt(np.mean(np.sum((source - cs) ** 2, axis=1)))
     rt = np.sqrt(np.mean(np.sum((target.vertices - ct) ** 2, axis=1)))
     rng = np.random.default_rng(0)
-    sub = source[rng.choice(len(source), min(len(source), 500), replace=False)]
-    tsub = target.vertices[rng.choice(len(target.vertices), min(len(target.vertices), 500), replace=False)]
+    sub = source[rng.choice(len(source), min(len(source), samples), replace=False)]
+    tsub = target.vertices[rng.choice(len(target.vertices), min(len(target.vertices), samples), replace=False)]
+    if candidates == "all":
+        maps = _proper_axis_maps()
+    else:
+        maps = _proper_axis_maps(np.stack([_principal_variances(source), _principal_variances(target.vertices)]))
     best: tuple[float, Similarity] | None = None
-    for m in _proper_axis_maps():
+    for m in maps:
         rot = axt @ m @ axs.T
         s = rt / rs
         init = Similarity(rot, ct - s * cs @ rot.T, s)
-        res = icp(sub, target, init=init, scale=True, max_iterations=icp_iterations, tol=1e-6)
-        back = TriangleMeshIndex(res.transform.apply(source), source_faces).query(tsub).distance
+        res = icp(sub, target, init=init, scale=True, max_iterations=icp_iterations, tol=1e-6, trim=trim)
+        back = TriangleMeshIndex(res.transform.apply(source), source_faces, k=2).query(tsub).distance
+        back = np.sort(back)[: max(int(trim * len(back)), 1)]
         score = res.rms**2 + float(np.mean(back**2))
         if best is None or score < best[0]:
             best = (score, res.transform)

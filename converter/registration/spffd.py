@@ -37,7 +37,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from converter.errors import InputError
-from converter.registration.asap import AsapModel, asap_for
+from converter.registration.asap import AsapModel, VolumeAsap, asap_for
 from converter.registration.correspondence import Pairs
 from converter.registration.elements import FloatArray
 from converter.registration.lattice import (
@@ -67,7 +67,17 @@ class FfdConfig:
 
     ``initial_cells`` cells along the largest principal extent at level 0 (then halving spacing);
     ``bound`` "ball" (Euclidean, linear lattices) or "box" (per component, cubic lattices) with
-    ``bound_ratio`` of the spacing; ``shape`` false drops E_shape (the diffeomorphic baseline).
+    ``bound_ratio`` of the spacing - default 1/(2 sqrt 3) (provably injective for a trilinear
+    lattice, see :mod:`lattice`); ``bound_ratio=1/3`` restores the thesis's value, which is not
+    sufficient (a counterexample inverts at ~0.29 h); ``shape`` false drops E_shape (the
+    diffeomorphic baseline).
+
+    ``repeat_finest``: once the finest of the ``max_levels`` spacings ends (stall or
+    ``level_iterations``), fit a new lattice of that spacing to the deformed components and go on
+    (composite FFD, at most ``max_repeats`` times) - each level's displacement is bounded, so this
+    lifts the per-level cap of ~0.29 h without losing injectivity. ``preconditioner``: ``"full"``
+    factorises the level's 3n x 3n Hessian, ``"scalar"`` its xyz-averaged n x n part (much cheaper
+    on fine lattices; use more ``pcg_iterations``). Both are factorised once per level.
     """
 
     degree: int = 1
@@ -85,10 +95,15 @@ class FfdConfig:
     pcg_iterations: int = 3
     quality: QualityControlConfig | None = None
     run_all_iterations: bool = False
+    repeat_finest: bool = False
+    max_repeats: int = 1000
+    preconditioner: str = "full"
 
     def __post_init__(self) -> None:
         if self.bound not in ("ball", "box"):
             raise InputError(f"bound must be 'ball' or 'box', got {self.bound!r}")
+        if self.preconditioner not in ("full", "scalar"):
+            raise InputError(f"preconditioner must be 'full' or 'scalar', got {self.preconditioner!r}")
 
 
 def diffeomorphic_config(**overrides: object) -> FfdConfig:
@@ -283,11 +298,14 @@ def transfer(
     levels: list[LevelInfo] = []
     iteration = 0
     stopped = False
-    for level in range(cfg.max_levels):
-        finest = level == cfg.max_levels - 1
+    level = 0
+    while iteration < cfg.max_iterations:
+        refine = min(level, cfg.max_levels - 1)
+        finest = refine == cfg.max_levels - 1
+        last_allowed = finest and (not cfg.repeat_finest or level - refine >= cfg.max_repeats)
         allx = np.concatenate([pos[c.name] for c in components])
         with timings.measure("ffd.lattice", level, "all"):
-            lattice = fit_lattice(allx, _level_spacing(allx, cfg, level), cfg.degree, cfg.margin)
+            lattice = fit_lattice(allx, _level_spacing(allx, cfg, refine), cfg.degree, cfg.margin)
             cells = lattice.cells_containing(allx)
             active = np.unique(lattice.cell_controls(cells))
             embedded = []
@@ -300,7 +318,7 @@ def transfer(
         p = problem.p0.ravel().copy()
         _local_steps(embedded, p, timings, level)
         with timings.measure("ffd.factorise", level, "all"):
-            lu = splu(problem.hessian_matrix(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+            precond = _factorise(problem, cfg.preconditioner)
         prev_e: float | None = None
         it_level = 0
         while iteration < cfg.max_iterations:
@@ -308,11 +326,11 @@ def transfer(
                 _local_steps(embedded, p, timings, level)
             with timings.measure("ffd.global", level, "all"):
                 b = problem.rhs()
-                p = pcg(problem.apply, b, p, lu.solve, cfg.pcg_iterations)
+                p = pcg(problem.apply, b, p, precond, cfg.pcg_iterations)
                 p, over = _clamp(p, problem, radius, cfg)
                 if over.any():
                     free = np.repeat(~over, 3)
-                    p = pcg(problem.apply, b, p, lu.solve, cfg.pcg_iterations, free=free)
+                    p = pcg(problem.apply, b, p, precond, cfg.pcg_iterations, free=free)
                     p, _ = _clamp(p, problem, radius, cfg)
             with timings.measure("ffd.energy", level, "all"):
                 terms = problem.energy_terms(p)
@@ -331,7 +349,7 @@ def transfer(
             stalled = prev_e is not None and (prev_e - e) <= cfg.stall_tol * abs(prev_e)
             prev_e = e
             if it_level >= cfg.level_iterations or (stalled and it_level >= cfg.min_level_iterations):
-                if not (finest and cfg.run_all_iterations):
+                if not (last_allowed and cfg.run_all_iterations):
                     break
         pmat = p.reshape(-1, 3)
         for em in embedded:
@@ -339,12 +357,41 @@ def transfer(
         with timings.measure("ffd.verify", level, "all"):
             full = lattice.control_points.copy()
             full[active] = pmat
-            dets = lattice.jacobian_dets(full, samples=3)
+            dets = lattice.jacobian_dets(full, samples=3, cells=_touched_cells(lattice, active))
         disp = np.linalg.norm(pmat - problem.p0, axis=1).max() / float(lattice.spacing.min())
         levels.append(LevelInfo(level, float(lattice.spacing[0]), tuple(int(c) for c in lattice.cells), it_level, float(disp), float(dets.min())))  # type: ignore[arg-type]
-        if stopped or iteration >= cfg.max_iterations:
+        level += 1
+        if stopped or last_allowed:
             break
     return FfdResult(pos, history, levels, timings, stopped)
+
+
+def _factorise(problem: _LevelProblem, kind: str) -> Callable[[FloatArray], FloatArray]:
+    """Preconditioner of one level: the level's Hessian (``"full"``) or its xyz-decoupled scalar
+    part ``sum_k H[k::3, k::3]`` (``"scalar"``, 9x fewer nonzeros), factorised once (SuperLU)."""
+    a = problem.hessian_matrix()
+    opts = dict(permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    if kind == "full":
+        return splu(a, **opts).solve  # type: ignore[arg-type]
+    a = sp.csr_matrix(a)
+    s = sp.csc_matrix((a[0::3, 0::3] + a[1::3, 1::3] + a[2::3, 2::3]) / 3.0)
+    lu = splu(s, **opts)  # type: ignore[arg-type]
+
+    def solve(r: FloatArray) -> FloatArray:
+        return lu.solve(r.reshape(-1, 3)).ravel()
+
+    return solve
+
+
+def _touched_cells(lattice: Lattice, active: np.ndarray) -> np.ndarray:
+    """Flat indices of the lattice cells supported by at least one of the ``active`` control points."""
+    shape = lattice.shape
+    ijk = np.stack(np.unravel_index(active, shape), axis=1)
+    r = np.arange(-lattice.degree, 1)
+    off = np.stack([g.ravel() for g in np.meshgrid(r, r, r, indexing="ij")], axis=1)
+    c = (ijk[:, None, :] + off[None]).reshape(-1, 3)
+    c = c[np.all((c >= 0) & (c < lattice.cells), axis=1)]
+    return np.unique(np.ravel_multi_index(c.T, tuple(int(v) for v in lattice.cells)))
 
 
 def _local_steps(embedded: list[_Embedded], p: FloatArray, timings: Timings, level: int) -> None:
@@ -359,3 +406,5 @@ def _local_steps(embedded: list[_Embedded], p: FloatArray, timings: Timings, lev
         if em.quality is not None:
             with timings.measure("ffd.quality", level, em.component.name):
                 em.quality.local_step(x)
+                if em.quality.config.release_shape and isinstance(em.asap, VolumeAsap):
+                    em.asap.set_multipliers(1.0 - em.quality.factor)

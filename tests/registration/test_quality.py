@@ -1,10 +1,17 @@
 import numpy as np
 import pytest
 
-from converter.registration.element_quality import element_eta_jr, mesh_quality
+from converter.quality import element_quality, mesh_quality
 from converter.registration.elements import IDEAL_ELEMENTS, boundary_faces
 from converter.registration.metrics import triangle_mean_ratio
 from converter.registration.quality_control import QualityControl, QualityControlConfig
+
+
+def element_eta_jr(x, kind):
+    """(eta, jr, volume) of elements x (E, n, 3) through converter.quality."""
+    e, n, _ = x.shape
+    q = element_quality(x.reshape(-1, 3), np.arange(e * n).reshape(e, n), kind)
+    return q.eta, q.jr, q.volume
 
 
 @pytest.mark.parametrize("kind", ["tet", "wedge", "hex", "pyramid"])

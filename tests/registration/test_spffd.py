@@ -23,3 +23,20 @@ def test_spffd_reduces_error_and_keeps_lattice_injective():
         r0 = np.abs(np.linalg.norm(comps[0].nodes - [0, 0, 0.02], axis=1) - 0.025).mean()
         r1 = np.abs(np.linalg.norm(res.positions["box"] - [0, 0, 0.02], axis=1) - 0.025).mean()
         assert r1 < 0.5 * r0
+
+
+def test_composite_finest_levels_with_scalar_preconditioner_and_quality():
+    from converter.registration.quality_control import QualityControlConfig
+
+    comps = _scene()
+    est = establish_pairs(comps, EstablishmentConfig(w_start=0.1, w_step=0.04))
+    cfg = FfdConfig(max_levels=2, max_iterations=14, level_iterations=3, repeat_finest=True, preconditioner="scalar",
+                    pcg_iterations=6, quality=QualityControlConfig(weight=0.5))
+    res = transfer(comps, est.pairs, cfg)
+    assert len(res.levels) > cfg.max_levels  # the finest lattice is re-fitted (composite FFD)
+    finest = [lv.spacing for lv in res.levels[1:]]
+    assert max(finest) < 1.2 * min(finest) and res.levels[0].spacing > 1.5 * finest[0]
+    assert all(lv.min_jacobian > 0 and lv.max_displacement_ratio <= cfg.bound_ratio + 1e-12 for lv in res.levels)
+    r0 = np.abs(np.linalg.norm(comps[0].nodes - [0, 0, 0.02], axis=1) - 0.025).mean()
+    r1 = np.abs(np.linalg.norm(res.positions["box"] - [0, 0, 0.02], axis=1) - 0.025).mean()
+    assert r1 < 0.5 * r0

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from converter.registration.element_quality import element_eta_jr
+from converter.quality import jacobian_ratio
 from converter.registration.elements import ELEMENT_ORDER, FloatArray, IntArray
 from converter.registration.meshes import Component
 from converter.registration.baselines.interpolation import interpolate_displacement
@@ -47,7 +47,7 @@ def element_jr(nodes: FloatArray, cells: dict[str, IntArray]) -> tuple[FloatArra
     jrs, conns = [], []
     for k in ELEMENT_ORDER:
         if k in cells:
-            jrs.append(element_eta_jr(nodes[cells[k]], k)[1])
+            jrs.append(jacobian_ratio(nodes, cells[k], k))
             conns.append(cells[k])
     return np.concatenate(jrs), conns
 
