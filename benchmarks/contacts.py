@@ -9,7 +9,9 @@ For each variant (contacts off / on) and scenario it builds the model in memory 
 ``build_spec`` plus :func:`add_tongue_contacts` when the writer does not add them itself), runs the
 scenario from rest and prints:
 
-* ms per step: median over the settling phase (gravity only) and over the activation phase;
+* ms per step: median over the settling phase (gravity only) and over the activation phase, the
+  minimum over the activation phase, and the median time of the collision stage (MuJoCo timer); the
+  variants are stepped alternately, so a loaded machine slows them alike;
 * stability: finite state, inverted tets (sign change against the rest configuration), warnings;
 * penetration at the end: the deepest free tongue vertex behind the oral side of the maxilla and of
   the jaw (exact point-triangle distances to the original meshes, signed by the closest face's
@@ -86,48 +88,65 @@ def penetration(template, m, d, free: np.ndarray) -> dict[str, float]:
     return out
 
 
-def run(template, m, index: dict, scenario_path: Path, end: float | None) -> dict:
+def run_lockstep(template, models: dict[str, tuple], scenario_path: Path, end: float | None) -> dict[str, dict]:
+    """Run one scenario on several models, stepping them alternately so machine load hits all alike."""
     from converter.sim.forward import ModelHandle, inverted_tets
     from converter.sim.scenario import compile_program, load_scenario
 
-    h = ModelHandle(m, index)
     sc = load_scenario(scenario_path)
-    program = compile_program(sc, h.index, h.actuator_id, m.nu)
-    d = mujoco.MjData(m)
-    mujoco.mj_forward(m, d)
-    n_steps = int(round((end or sc.protocol.end) / m.opt.timestep))
-    t_settle, t_act, ncon = [], [], []
-    ok = True
-    for _ in range(n_steps):
-        d.ctrl[:] = program.controls(d.time + m.opt.timestep)
-        t0 = time.perf_counter()
-        mujoco.mj_step(m, d)
-        (t_settle if d.time <= sc.protocol.settle + 1e-9 else t_act).append(time.perf_counter() - t0)
-        ncon.append(d.ncon)
-        if not np.isfinite(d.qpos).all():
-            ok = False
-            break
-    info = index["flexes"]["tongue"]
-    free = np.array([i for i, b in enumerate(info["vertex_bodies"]) if b.startswith("tongue_v")])
-    res = {"stable": ok, "t_end": float(d.time),
-           "ms_settle": float(np.median(t_settle) * 1e3) if t_settle else float("nan"),
-           "ms_active": float(np.median(t_act) * 1e3) if t_act else float("nan"),
-           "mean_contacts": float(np.mean(ncon)), "max_contacts": int(np.max(ncon))}
-    if not ok:
-        return res
-    res["inverted_tets"] = inverted_tets(m, d.flexvert_xpos)
-    res["warnings"] = {mujoco.mjtWarning(i).name: int(d.warning[i].number)
-                       for i in range(int(mujoco.mjtWarning.mjNWARNING)) if d.warning[i].number}
-    pen = penetration(template, m, d, free)
-    res.update({f"penetration_{k}_mm" if not k.endswith("mm") else k: (v * 1e3 if isinstance(v, float) else v)
-                for k, v in pen.items()})
-    x_front = float(d.flexvert_xpos[free, 0].min())
-    for marker in ("upperincisor", "lowerincisor"):
-        site = index["markers"].get(marker)
-        if site:
-            sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
-            res[f"behind_{marker}_mm"] = (x_front - float(d.site_xpos[sid, 0])) * 1e3
-    return res
+    runs = {}
+    for key, (m, index) in models.items():
+        h = ModelHandle(m, index)
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        runs[key] = {"m": m, "d": d, "index": index, "ok": True, "settle": [], "active": [], "coll": [], "ncon": [],
+                     "program": compile_program(sc, h.index, h.actuator_id, m.nu)}
+    dt = next(iter(models.values()))[0].opt.timestep
+    for _ in range(int(round((end or sc.protocol.end) / dt))):
+        for r in runs.values():
+            if not r["ok"]:
+                continue
+            m, d = r["m"], r["d"]
+            d.ctrl[:] = r["program"].controls(d.time + m.opt.timestep)
+            c0 = d.timer[mujoco.mjtTimer.mjTIMER_POS_COLLISION].duration  # cumulative, s
+            t0 = time.perf_counter()
+            mujoco.mj_step(m, d)
+            r["settle" if d.time <= sc.protocol.settle + 1e-9 else "active"].append(time.perf_counter() - t0)
+            r["coll"].append(d.timer[mujoco.mjtTimer.mjTIMER_POS_COLLISION].duration - c0)
+            r["ncon"].append(d.ncon)
+            r["ok"] = bool(np.isfinite(d.qpos).all())
+    out = {}
+    for key, r in runs.items():
+        m, d, index = r["m"], r["d"], r["index"]
+        res = {"stable": r["ok"], "t_end": float(d.time),
+               "ms_settle": float(np.median(r["settle"]) * 1e3) if r["settle"] else float("nan"),
+               "ms_active": float(np.median(r["active"]) * 1e3) if r["active"] else float("nan"),
+               "ms_active_min": float(np.min(r["active"]) * 1e3) if r["active"] else float("nan"),
+               "ms_collision": float(np.median(r["coll"]) * 1e3),
+               "mean_contacts": float(np.mean(r["ncon"])), "max_contacts": int(np.max(r["ncon"]))}
+        out[key] = res
+        if not r["ok"]:
+            continue
+        res["inverted_tets"] = inverted_tets(m, d.flexvert_xpos)
+        res["warnings"] = {mujoco.mjtWarning(i).name: int(d.warning[i].number)
+                           for i in range(int(mujoco.mjtWarning.mjNWARNING)) if d.warning[i].number}
+        info = index["flexes"]["tongue"]
+        free = np.array([i for i, b in enumerate(info["vertex_bodies"]) if b.startswith("tongue_v")])
+        pen = penetration(template, m, d, free)
+        for bone in ("maxilla", "jaw"):
+            res[f"penetration_{bone}_mm"] = pen[bone] * 1e3
+            res[f"n_{bone}_over_0.5mm"] = pen[f"{bone}_n_over_0.5mm"]
+        x_front = float(d.flexvert_xpos[free, 0].min())
+        for marker in ("upperincisor", "lowerincisor"):
+            site = index["markers"].get(marker)
+            if site:
+                sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
+                res[f"behind_{marker}_mm"] = (x_front - float(d.site_xpos[sid, 0])) * 1e3
+    return out
+
+
+def _fmt(v) -> str:
+    return f"{v:.2f}" if isinstance(v, float) else str(v)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -140,20 +159,21 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     template = build_template("jaw_hyoid_tongue")
     assets = Path(tempfile.mkdtemp(prefix="frankmj-contacts-"))
+    models = {}
     for variant in args.variants:
         t0 = time.perf_counter()
         m, index = build_model(template, variant == "on", assets=assets)
-        t_build = time.perf_counter() - t0
-        n_patch = sum(1 for i in range(m.ngeom)
-                      if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, i) or "").count("_contact"))
-        print(f"contacts {variant}: {n_patch} patch geoms, ngeom {m.ngeom}, nv {m.nv}, build+compile {t_build:.1f} s")
+        n_patch = sum(1 for i in range(m.ngeom) if "_contact" in (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, i) or ""))
+        print(f"contacts {variant}: {n_patch} patch geoms, ngeom {m.ngeom}, nv {m.nv}, "
+              f"build+compile {time.perf_counter() - t0:.1f} s")
         for note in index["notes"]:
             if note.startswith("contacts:"):
                 print("  " + note)
-        for name in args.scenarios:
-            r = run(template, m, index, ROOT / "scenarios" / f"{name}.toml", args.end)
-            keys = ", ".join(f"{k}={v:.2f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items())
-            print(f"  {name}: {keys}")
+        models[variant] = (m, index)
+    for name in args.scenarios:
+        print(f"{name} (models stepped alternately; ms are medians of single-thread mj_step wall time):")
+        for variant, r in run_lockstep(template, models, ROOT / "scenarios" / f"{name}.toml", args.end).items():
+            print(f"  contacts {variant}: " + ", ".join(f"{k}={_fmt(v)}" for k, v in r.items()))
     return 0
 
 

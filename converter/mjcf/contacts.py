@@ -58,6 +58,8 @@ class ContactOptions:
     margin: contact margin of the patch geoms (m): contacts are generated this far before touching.
     solref, solimp: MuJoCo contact softness of the patches (time constant s, damping ratio; impedance).
     max_hull_vertices: MuJoCo ``maxhullvert`` of each patch mesh (-1: exact hull).
+    passive: MuJoCo's experimental flex ``passive`` contact (an implicit penalty force instead of
+        constraint rows) for the static (maxilla) patches; off by default.
     bones: which rigid parts get patches.
     """
 
@@ -71,6 +73,7 @@ class ContactOptions:
     solref: tuple[float, float] = (0.01, 1.0)
     solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.0005, 0.5, 2.0)
     max_hull_vertices: int = -1
+    passive: bool = False
     bones: tuple[str, ...] = ("maxilla", "jaw")
 
 
@@ -229,37 +232,15 @@ def build_patches(V: np.ndarray, F: np.ndarray, faces: np.ndarray, opts: Contact
     return patches
 
 
-def _bone_frame(template: Template, bone: str) -> np.ndarray:
-    return np.asarray(template.rigid[bone].pose, float)
-
-
 def _attached_nodes(template: Template, part: str, bone: str) -> np.ndarray:
-    """Rest positions (K,3) of the nodes of ``part`` rigidly attached to ``bone``."""
+    """Rest positions (K,3, world m) of the nodes of ``part`` rigidly attached to ``bone``."""
     idx = [int(n) for a in template.attachments.values()
            if a.part == part and a.kind == "rigid" and a.target == bone for n in a.nodes]
     return template.soft[part].nodes[idx] if idx else np.zeros((0, 3))
 
 
-def add_tongue_contacts(spec: mujoco.MjSpec, template: Template, index_notes: list[str], *,
-                        part: str = "tongue", opts: ContactOptions | None = None) -> ContactReport:
-    """Add frictionless contact between the flex ``part`` and the oral surfaces of the bones.
-
-    Call after the soft parts are added (the flex named ``part`` must exist). Sets the flex's
-    contact bits (``contype=CONTACT_TONGUE``, ``conaffinity=0``, ``condim=1``,
-    ``selfcollide=none``) and adds one mesh asset + geom per patch (``<bone>_contact<k>``). Bones
-    absent from the template are skipped. Appends a summary line per bone to ``index_notes``.
-    """
-    opts = opts or ContactOptions()
-    report = ContactReport(part=part, settings={
-        "contype_bit": CONTACT_TONGUE, "condim": 1, "margin_m": opts.margin, "solref": list(opts.solref),
-        "solimp": list(opts.solimp), "reach_m": opts.reach, "patch_size_m": opts.patch_size,
-        "thickness_m": opts.thickness, "clearance_m": opts.clearance,
-        "attach_exclusion_m": opts.attach_exclusion, "group": PATCH_GROUP})
-    flex = next((f for f in spec.flexes if f.name == part), None)
-    if flex is None or part not in template.soft:
-        report.notes.append(f"contacts: no flex '{part}', nothing added")
-        index_notes += report.notes
-        return report
+def configure_flex(flex: mujoco.MjsFlex, opts: ContactOptions) -> None:
+    """Contact settings of the soft flex: collides (frictionless) with the patches only, not itself."""
     flex.contype = CONTACT_TONGUE
     flex.conaffinity = 0
     flex.condim = 1
@@ -267,39 +248,76 @@ def add_tongue_contacts(spec: mujoco.MjSpec, template: Template, index_notes: li
     flex.margin = opts.margin
     flex.solref = list(opts.solref)
     flex.solimp = list(opts.solimp)
+    flex.passive = opts.passive
+
+
+def add_patch_geoms(spec: mujoco.MjSpec, body: mujoco.MjsBody, prefix: str, patches: list[Patch],
+                    opts: ContactOptions, pose: np.ndarray | None = None) -> list[str]:
+    """One point-cloud mesh asset and one mesh geom ``<prefix><k>`` per patch on ``body``.
+
+    Patch points are in ``body``'s frame, or mapped by the 4x4 ``pose`` first (used for bones on
+    the world body, whose mesh frame is the bone's pose). MuJoCo collides each as its convex hull.
+    """
+    names = []
+    for k, p in enumerate(patches):
+        pts = p.points if pose is None else p.points @ pose[:3, :3].T + pose[:3, 3]
+        name = f"{prefix}{k}"
+        # names are set after creation: add_* with a name checks it against every element
+        mesh = spec.add_mesh(uservert=pts.ravel().tolist())
+        mesh.name = name
+        mesh.maxhullvert = opts.max_hull_vertices
+        g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, contype=0,
+                          conaffinity=CONTACT_TONGUE, condim=1, group=PATCH_GROUP, margin=opts.margin,
+                          solref=list(opts.solref), solimp=list(opts.solimp), rgba=list(PATCH_RGBA),
+                          mass=0.0)
+        g.name = name
+        names.append(name)
+    return names
+
+
+def add_tongue_contacts(spec: mujoco.MjSpec, template: Template, index_notes: list[str], *,
+                        part: str = "tongue", opts: ContactOptions | None = None) -> ContactReport:
+    """Add frictionless contact between the flex ``part`` and the oral surfaces of the bones.
+
+    Call after the soft parts are added (the flex named ``part`` must exist, else nothing is
+    added). Sets the flex's contact settings (:func:`configure_flex`) and adds one mesh asset and
+    geom per patch, named ``<bone>_contact<k>``, on the world body (fixed bones) or the bone's body.
+    Bones absent from the template are skipped. Appends one line per bone to ``index_notes``.
+    """
+    opts = opts or ContactOptions()
+    report = ContactReport(part=part, settings={
+        "contact_bit": CONTACT_TONGUE, "condim": 1, "margin_m": opts.margin, "solref": list(opts.solref),
+        "solimp": list(opts.solimp), "reach_m": opts.reach, "patch_size_m": opts.patch_size,
+        "thickness_m": opts.thickness, "clearance_m": opts.clearance,
+        "attach_exclusion_m": opts.attach_exclusion, "passive": opts.passive, "group": PATCH_GROUP})
+    flex = next((f for f in spec.flexes if f.name == part), None)
+    if flex is None or part not in template.soft:
+        report.notes.append(f"contacts: no flex '{part}', no tongue contact added")
+        index_notes += report.notes
+        return report
+    configure_flex(flex, opts)
     tongue = soft_surface(template, part)
     for bone in opts.bones:
         if bone not in template.rigid:
             continue
         rigid = template.rigid[bone]
-        T = _bone_frame(template, bone)
+        pose = np.asarray(rigid.pose, float)
         V = np.asarray(rigid.mesh.vertices, float)
         F = np.asarray(rigid.mesh.faces)
-        Vw = V @ T[:3, :3].T + T[:3, 3]
-        faces, n_excl = select_faces(Vw, F, tongue, _attached_nodes(template, part, bone), opts)
+        faces, n_excl = select_faces(V @ pose[:3, :3].T + pose[:3, 3], F, tongue,
+                                     _attached_nodes(template, part, bone), opts)
         patches = build_patches(V, F, faces, opts)
-        body = spec.worldbody if rigid.fixed else spec.body(bone)
-        names = []
-        for k, p in enumerate(patches):
-            pts = p.points @ T[:3, :3].T + T[:3, 3] if rigid.fixed else p.points  # world body: world coords
-            name = f"{bone}_contact{k}"
-            # names are set after creation: add_* with a name checks it against every element
-            mesh = spec.add_mesh(uservert=pts.ravel().tolist())
-            mesh.name = name
-            mesh.maxhullvert = opts.max_hull_vertices
-            g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name,
-                              contype=0, conaffinity=CONTACT_TONGUE, condim=1, group=PATCH_GROUP,
-                              margin=opts.margin, solref=list(opts.solref), solimp=list(opts.solimp),
-                              rgba=list(PATCH_RGBA), mass=0.0)
-            g.name = name
-            names.append(name)
+        if rigid.fixed:
+            names = add_patch_geoms(spec, spec.worldbody, f"{bone}_contact", patches, opts, pose)
+        else:
+            names = add_patch_geoms(spec, spec.body(bone), f"{bone}_contact", patches, opts)
         report.geoms[bone] = names
         report.n_geoms[bone] = len(patches)
         report.n_faces[bone] = int(len(faces))
         report.excluded[bone] = n_excl
         report.notes.append(
-            f"contacts: {part}-{bone}: {len(patches)} convex patch geoms over {len(faces)} faces within "
-            f"{opts.reach * 1e3:.0f} mm of the rest tongue ({n_excl} faces closer than "
-            f"{opts.clearance * 1e3:.1f} mm or near attached nodes left out); frictionless")
+            f"contacts: {part}-{bone}: {len(patches)} convex patch geoms over {len(faces)} oral-side faces within "
+            f"{opts.reach * 1e3:.0f} mm of the rest {part} ({n_excl} faces within {opts.clearance * 1e3:.1f} mm of it "
+            f"or {opts.attach_exclusion * 1e3:.0f} mm of its nodes attached to the {bone} left out); frictionless")
     index_notes += report.notes
     return report

@@ -22,6 +22,9 @@ How each part of the template is realised (SI units, Badin frame):
   a lumped mass (a node body with damped slides carrying a jointless vertex body, which realises
   mass-proportional Rayleigh damping inside the model); nodes attached to a bone are flex vertices in that bone's frame (exact, no
   constraint rows); fixed nodes are vertices on the world body.
+* **Contacts**: frictionless tongue-maxilla and tongue-jaw contact against small convex slabs that
+  follow the bone surfaces facing the tongue (:mod:`converter.mjcf.contacts`; a mesh geom would
+  collide as its convex hull, which fills the mouth). Other soft parts have no contact yet.
 * **Muscles**: every fibre segment is a two-site spatial tendon with an actuator
   (:mod:`converter.mjcf.muscles`): Peck law for jaw muscles, constant force for tongue fibres.
 """
@@ -37,6 +40,7 @@ from scipy.spatial.transform import Rotation
 
 from converter.errors import InputError
 from converter.mjcf import muscles as mj_muscles
+from converter.mjcf import contacts as mj_contacts
 from converter.mjcf import material as mj_material
 from converter.mjcf.tetsplit import split_to_tets
 from converter.template.model import (
@@ -68,7 +72,8 @@ class WriterOptions:
 
     ``soft_parts``: which soft parts to include (None = all in the template). ``elastic3d``: 1 for
     MuJoCo's Stable Neo-Hookean material (robust at large strain; not writable to XML, see
-    :mod:`converter.mjcf.export`), 0 for Saint Venant-Kirchhoff.
+    :mod:`converter.mjcf.export`), 0 for Saint Venant-Kirchhoff. ``contacts``: frictionless
+    tongue-maxilla/jaw contact through convex bone patches (:mod:`converter.mjcf.contacts`).
     """
 
     timestep: float = 0.005
@@ -76,6 +81,7 @@ class WriterOptions:
     elastic3d: int = 1
     vertex_radius: float = 0.0005
     include_disabled_muscles: bool = False
+    contacts: bool = True
 
 
 @dataclass
@@ -151,8 +157,7 @@ def _add_jaw_joints(spec: mujoco.MjSpec, jaw: mujoco.MjsBody, template: Template
             continue
         s = jaw.add_geom(name=f"{plane.name.lower()}_point", type=mujoco.mjtGeom.mjGEOM_SPHERE,
                          size=[BITE_SPHERE_RADIUS, 0, 0], pos=plane.point.tolist(),
-                         contype=CONTACT_STOP, conaffinity=0, mass=0)
-        s.classname = spec.find_default("stop")
+                         contype=CONTACT_STOP, conaffinity=0, mass=0, group=3, rgba=[0.2, 0.8, 0.2, 0.3])
         n = plane.normal / np.linalg.norm(plane.normal)
         z = n
         x = np.cross([0.0, 1.0, 0.0], z)
@@ -160,8 +165,8 @@ def _add_jaw_joints(spec: mujoco.MjSpec, jaw: mujoco.MjsBody, template: Template
         y = np.cross(z, x)
         p = spec.worldbody.add_geom(name=f"{plane.name.lower()}_plane", type=mujoco.mjtGeom.mjGEOM_PLANE,
                                     size=[0.01, 0.01, 0.001], pos=(plane.origin - BITE_SPHERE_RADIUS * n).tolist(),
-                                    quat=_quat(np.column_stack([x, y, z])), contype=0, conaffinity=CONTACT_STOP)
-        p.classname = spec.find_default("stop")
+                                    quat=_quat(np.column_stack([x, y, z])), contype=0, conaffinity=CONTACT_STOP,
+                                    group=3, rgba=[0.2, 0.8, 0.2, 0.3])
     index.joints["jaw"] = names
     index.tmj = {
         "guides": [{"name": g.name, "point_local": g.point.tolist(), "origin": g.origin.tolist(),
@@ -513,6 +518,8 @@ def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[m
         if name not in template.soft:
             raise InputError(f"soft part '{name}' is not in template '{template.name}'")
         owners[name] = _add_soft_part(spec, template, template.soft[name], opts, index)
+    if opts.contacts and "tongue" in owners:
+        mj_contacts.add_tongue_contacts(spec, template, index.notes)
     _add_embedded_attachments(spec, template, owners, index)
     _add_muscles(spec, template, owners, opts, index)
     _add_skins(spec, template, owners, index)

@@ -83,3 +83,12 @@ def test_recorded_positions_match_recorded_qpos(handle):
     mujoco.mj_flex(m, d)
     np.testing.assert_allclose(traj.site_xpos[-1], d.site_xpos, atol=1e-12)
     np.testing.assert_allclose(traj.flexvert_xpos[-1], d.flexvert_xpos, atol=1e-12)
+
+
+def test_vowel_i_raises_and_fronts_the_dorsum_behind_the_teeth(handle):
+    scenario = load_scenario(SCENARIOS / "vowel_i.toml")
+    program = compile_program(scenario, handle.index, handle.actuator_id, handle.model.nu)
+    out = summary(handle, simulate(handle, program), program)
+    assert out["stable"] and out["inverted_tets"] == 0
+    dx, _, dz = out["tongue_dorsum_displacement_m"]
+    assert dx < -3e-3 and dz > 0.0  # GGP pulls the tongue body forward (-x) and the dorsum rises
