@@ -59,7 +59,7 @@ def load(model_dir: str | Path, task: str, task_kwargs: dict | None = None,
     if unknown:
         raise InputError(f"unknown environment_kwargs {sorted(unknown)}; known: {', '.join(_ENV_KEYS)}")
     physics = Physics.from_folder(folder, env_kwargs.pop("physics_timestep", None), env_kwargs.pop("model_source", "auto"))
-    info = ModelInfo(folder.resolve(), index, physics.model.ptr)
+    info = ModelInfo(physics.model.ptr, index, folder=folder.resolve())
     try:
         task_obj = TASKS[task](info, **dict(task_kwargs or {}))
     except TypeError as exc:

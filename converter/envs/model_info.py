@@ -5,13 +5,14 @@ Units: SI (m, s, rad). Frame: Badin (+x posterior, +y subject's right, +z superi
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from converter.errors import InputError
+from converter.sim.forward import ModelHandle
 
 #: Template tongue nodes used as tongue markers: three on the tongue blade and three on the tongue
 #: centre (midline and about +-7 mm), on the dorsal surface under the hard palate, as in the thesis's
@@ -25,19 +26,11 @@ HYOID_MARKERS = ("hyoidRef",)
 
 
 @dataclass
-class ModelInfo:
-    """A model folder's ``model.json`` index resolved against its compiled ``MjModel``."""
+class ModelInfo(ModelHandle):
+    """A model folder's ``model.json`` index resolved against its compiled ``MjModel``
+    (the simulator's :class:`~converter.sim.forward.ModelHandle` plus the folder and task helpers)."""
 
-    folder: Path
-    index: dict
-    model: mujoco.MjModel
-    actuator_id: dict[str, int] = field(init=False)
-    site_id: dict[str, int] = field(init=False)
-
-    def __post_init__(self) -> None:
-        m = self.model
-        self.actuator_id = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i): i for i in range(m.nu)}
-        self.site_id = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, i): i for i in range(m.nsite)}
+    folder: Path = Path(".")
 
     # -- markers ---------------------------------------------------------------------------------
     def site_for(self, name: str) -> str:
