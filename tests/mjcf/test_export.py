@@ -79,6 +79,26 @@ def test_attached_vertices_move_exactly_with_the_jaw(jht_folder, jht_template):
     assert moved.min() > 1e-3  # they did move with the jaw
 
 
+def test_attached_vertices_move_exactly_with_the_hyoid(jht_folder, jht_template):
+    m = load_model(jht_folder)
+    d = mujoco.MjData(m)
+    meta = load_index(jht_folder)
+    for name, value in (("hyoid_x", -0.004), ("hyoid_z", 0.003)):
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        d.qpos[m.jnt_qposadr[j]] = value
+    rot = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hyoid_rotation")
+    d.qpos[m.jnt_qposadr[rot]:m.jnt_qposadr[rot] + 4] = [np.cos(0.05), 0.0, np.sin(0.05), 0.0]
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_flex(m, d)
+    hyoid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hyoid")
+    R, p = d.xmat[hyoid].reshape(3, 3), d.xpos[hyoid]
+    att = jht_template.attachments["tongue_hyoid"]
+    verts = {n: i for i, n in enumerate(meta["flexes"]["tongue"]["vertex_nodes"])}
+    got = d.flexvert_xpos[[verts[int(n)] for n in att.nodes]]
+    assert np.abs(got - (att.local @ R.T + p)).max() < 1e-6
+    assert np.linalg.norm(got - jht_template.soft["tongue"].nodes[att.nodes], axis=1).min() > 1e-3
+
+
 def test_tmj_equality_and_hyoid_spring(jht_folder, jht_template):
     m = load_model(jht_folder)
     meta = load_index(jht_folder)
