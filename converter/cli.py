@@ -117,12 +117,34 @@ def _add_optional_commands(sub: argparse._SubParsersAction) -> None:
         mod.add_commands(sub)
 
 
+def _quiet_mujoco_warnings() -> None:
+    """Print each kind of MuJoCo warning once, on one line (run summaries count them all).
+
+    MuJoCo's discrete integrator reports the ill-conditioned flex preconditioner on most steps of
+    soft-tissue models; it changes cost, not results (measured: see the flex notes), so repeating it
+    would drown the output.
+    """
+    import mujoco
+
+    seen: set[str] = set()
+
+    def handler(message: str) -> None:
+        key = message.split(":")[0][:60]
+        if key not in seen:
+            seen.add(key)
+            first = message.strip().split(". ")[0]
+            print(f"frankmj: MuJoCo warning (shown once): {first}", file=sys.stderr)
+
+    mujoco.set_mju_user_warning(handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "func"):
         parser.print_help()
         return 1
+    _quiet_mujoco_warnings()
     try:
         return int(args.func(args) or 0)
     except FrankmjError as exc:
