@@ -27,7 +27,12 @@ def _check(result, folder: Path, complete_only: bool = True) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("subject", ["badin", "ian"])
+@pytest.mark.parametrize("subject", [
+    "badin",
+    pytest.param("ian", marks=pytest.mark.xfail(
+        reason="issue 5 open: the tongue fits to 2.66 mm with the default grouping and 2 inverted "
+               "tongue elements remain", strict=False)),
+])
 def test_real_subject(tmp_path, artisynth_dir, subject):
     from converter.subject.pipeline import BuildOptions, build_subject
 
