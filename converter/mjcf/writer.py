@@ -141,13 +141,12 @@ def _add_jaw_joints(spec: mujoco.MjSpec, jaw: mujoco.MjsBody, template: Template
     condyles = np.array([g.point for g in joint.guides])
     centre = condyles.mean(axis=0)
     names = ["jaw_protrusion", "jaw_depression", "jaw_hinge"]
-    sx = jaw.add_joint(name=names[0], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(R.T @ [1.0, 0, 0]).tolist(),
-                       pos=centre.tolist(), range=list(JAW_TRAVEL_RANGE), damping=part.damping[0])
+    jaw.add_joint(name=names[0], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(R.T @ [1.0, 0, 0]).tolist(),
+                  pos=centre.tolist(), range=list(JAW_TRAVEL_RANGE), damping=part.damping[0])
     jaw.add_joint(name=names[1], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(R.T @ [0, 0, 1.0]).tolist(),
                   pos=centre.tolist(), damping=part.damping[0])
     jaw.add_joint(name=names[2], type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0], pos=centre.tolist(),
                   range=list(JAW_HINGE_RANGE), damping=part.damping[1])
-    del sx
     a1, a2, a3 = joint.guides[0].coefficients
     eq = spec.add_equality(name="tmj_guide", type=mujoco.mjtEq.mjEQ_JOINT, name1=names[1], name2=names[0])
     eq.data[:5] = [0.0, -a1, a2, -a3, 0.0]
@@ -155,18 +154,18 @@ def _add_jaw_joints(spec: mujoco.MjSpec, jaw: mujoco.MjsBody, template: Template
     for plane in joint.planes:
         if not plane.enabled or "BITE" not in plane.name:
             continue
-        s = jaw.add_geom(name=f"{plane.name.lower()}_point", type=mujoco.mjtGeom.mjGEOM_SPHERE,
-                         size=[BITE_SPHERE_RADIUS, 0, 0], pos=plane.point.tolist(),
-                         contype=CONTACT_STOP, conaffinity=0, mass=0, group=3, rgba=[0.2, 0.8, 0.2, 0.3])
+        jaw.add_geom(name=f"{plane.name.lower()}_point", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                     size=[BITE_SPHERE_RADIUS, 0, 0], pos=plane.point.tolist(),
+                     contype=CONTACT_STOP, conaffinity=0, mass=0, group=3, rgba=[0.2, 0.8, 0.2, 0.3])
         n = plane.normal / np.linalg.norm(plane.normal)
         z = n
         x = np.cross([0.0, 1.0, 0.0], z)
         x /= np.linalg.norm(x)
         y = np.cross(z, x)
-        p = spec.worldbody.add_geom(name=f"{plane.name.lower()}_plane", type=mujoco.mjtGeom.mjGEOM_PLANE,
-                                    size=[0.01, 0.01, 0.001], pos=(plane.origin - BITE_SPHERE_RADIUS * n).tolist(),
-                                    quat=_quat(np.column_stack([x, y, z])), contype=0, conaffinity=CONTACT_STOP,
-                                    group=3, rgba=[0.2, 0.8, 0.2, 0.3])
+        spec.worldbody.add_geom(name=f"{plane.name.lower()}_plane", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                                size=[0.01, 0.01, 0.001], pos=(plane.origin - BITE_SPHERE_RADIUS * n).tolist(),
+                                quat=_quat(np.column_stack([x, y, z])), contype=0, conaffinity=CONTACT_STOP,
+                                group=3, rgba=[0.2, 0.8, 0.2, 0.3])
     index.joints["jaw"] = names
     index.tmj = {
         "guides": [{"name": g.name, "point_local": g.point.tolist(), "origin": g.origin.tolist(),

@@ -30,7 +30,7 @@ levels. Each level's map is injective under the bound, hence so is their composi
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp

@@ -32,14 +32,12 @@ from converter.subject.parts import PartGeometry, local_vertices, world_vertices
 from converter.template.model import (
     Anchor,
     BodyPoint,
-    CondylarGuide,
     EmbeddedPoint,
     Muscle,
     NodePoint,
     RigidPart,
     SurfaceMesh,
     Template,
-    UnilateralPlane,
     WorldPoint,
 )
 

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from converter.mjcf.export import load_index, load_model, write_model_folder
-from converter.template.jaw_hyoid import apply
 
 
 def test_folder_layout_and_reload(jht_folder):
