@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from converter.errors import InputError
+from converter.inverse.targets import interpolate_held
 
 
 @dataclass(frozen=True)
@@ -57,13 +58,7 @@ class MarkerTrajectory:
 
     def at(self, t: float) -> np.ndarray:
         """(M, 3) positions at time ``t`` (s): linear interpolation, held outside the samples."""
-        if self.time.size == 1 or t <= self.time[0]:
-            return self.positions[0].copy()
-        if t >= self.time[-1]:
-            return self.positions[-1].copy()
-        k = int(np.searchsorted(self.time, t, side="right")) - 1
-        w = (t - self.time[k]) / (self.time[k + 1] - self.time[k])
-        return (1.0 - w) * self.positions[k] + w * self.positions[k + 1]
+        return interpolate_held(self.time, self.positions, t)
 
     def save(self, path: str | Path) -> None:
         np.savez_compressed(path, names=np.array(self.names), time=self.time, positions=self.positions,

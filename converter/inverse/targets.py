@@ -26,6 +26,18 @@ import numpy as np
 from converter.errors import InputError
 
 
+def interpolate_held(time: np.ndarray, positions: np.ndarray, t: float) -> np.ndarray:
+    """Positions at time ``t`` from samples ``positions[k]`` at increasing ``time[k]`` (s):
+    linear between samples, held at the first/last sample outside them. Returns a new array."""
+    if len(time) == 1 or t <= time[0]:
+        return positions[0].copy()
+    if t >= time[-1]:
+        return positions[-1].copy()
+    k = int(np.searchsorted(time, t, side="right")) - 1
+    s = (t - time[k]) / (time[k + 1] - time[k])
+    return (1.0 - s) * positions[k] + s * positions[k + 1]
+
+
 @dataclass
 class TargetTrajectory:
     """Target positions of named model sites over time (SI; see the module docstring)."""
@@ -56,13 +68,7 @@ class TargetTrajectory:
 
     def at(self, t: float) -> np.ndarray:
         """(nm, 3) target positions (m) at time t (linear interpolation, held outside the samples)."""
-        if len(self.time) == 1 or t <= self.time[0]:
-            return self.positions[0].copy()
-        if t >= self.time[-1]:
-            return self.positions[-1].copy()
-        k = int(np.searchsorted(self.time, t, side="right")) - 1
-        s = (t - self.time[k]) / (self.time[k + 1] - self.time[k])
-        return (1.0 - s) * self.positions[k] + s * self.positions[k + 1]
+        return interpolate_held(self.time, self.positions, t)
 
     def save(self, path: str | Path) -> None:
         np.savez_compressed(path, time=self.time, positions=self.positions, names=np.array(self.names),
