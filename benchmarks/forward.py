@@ -9,6 +9,11 @@ For each template preset it exports a model folder to a temporary directory, the
 activation program (scenarios/vowel_a.toml) for ``--steps`` steps and prints the median and 90th
 percentile step time, the real-time factor and the process's peak resident memory. Run each
 template in its own process (the default) so the memory figure is per model.
+
+``--sweep`` instead runs /a/ on jaw_hyoid_tongue at several timesteps, with and without the
+constraint stage (TMJ guide equality, joint limits, tongue-bone contacts), and prints the cost, the
+real-time factor, the share of MuJoCo's constraint stage and the end-posture node error against a
+dt = 2 ms reference run: the accuracy each speed setting costs.
 """
 
 from __future__ import annotations
@@ -22,12 +27,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_one(template: str, steps: int, timestep: float) -> dict:
     import mujoco
-    import numpy as np
 
     from converter.mjcf.export import load_index, load_model, write_model_folder
     from converter.mjcf.writer import WriterOptions
@@ -64,13 +70,66 @@ def run_one(template: str, steps: int, timestep: float) -> dict:
     }
 
 
+def _run_program(m, prog) -> tuple[np.ndarray, np.ndarray, float, int]:  # type: ignore[no-untyped-def]
+    import mujoco
+
+    d = mujoco.MjData(m)
+    steps = round(0.4 / m.opt.timestep)
+    times, nefc = [], 0
+    for _ in range(steps):
+        d.ctrl[:] = prog.controls(d.time + m.opt.timestep)
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d)
+        times.append(time.perf_counter() - t0)
+        nefc = max(nefc, d.nefc)
+    t = d.timer
+    share = t[mujoco.mjtTimer.mjTIMER_CONSTRAINT].duration / max(t[mujoco.mjtTimer.mjTIMER_STEP].duration, 1e-12)
+    return np.array(times), d.flexvert_xpos.copy(), share, nefc
+
+
+def sweep() -> None:
+    import mujoco
+
+    from converter.mjcf.export import load_index, load_model, write_model_folder
+    from converter.sim.forward import ModelHandle
+    from converter.sim.scenario import compile_program, load_scenario
+    from converter.template import build_template
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = write_model_folder(build_template("jaw_hyoid_tongue"), Path(tmp) / "m")
+        h = ModelHandle(load_model(folder), load_index(folder))
+        prog = compile_program(load_scenario(ROOT / "scenarios" / "vowel_a.toml"), h.index, h.actuator_id, h.model.nu)
+
+        def model(dt: float, constraints: bool):  # type: ignore[no-untyped-def]
+            m = load_model(folder)
+            m.opt.timestep = dt
+            if not constraints:
+                m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+            return m
+
+        _, ref, _, _ = _run_program(model(0.002, True), prog)
+        print("/a/ on jaw_hyoid_tongue, 0.4 s; node error = end-posture flex vertex distance to the dt 2 ms run")
+        print(f"{'dt ms':>6} {'constraints':>11} {'ms/step':>8} {'RTF':>6} {'max nefc':>8} {'constr %':>8} {'err mean mm':>11} {'err max mm':>10}")
+        for dt in (0.005, 0.01, 0.02):
+            for on in (True, False):
+                times, x, share, nefc = _run_program(model(dt, on), prog)
+                err = np.linalg.norm(x - ref, axis=1) * 1e3
+                ms = float(np.median(times) * 1e3)
+                print(f"{dt * 1e3:>6.0f} {on!s:>11} {ms:>8.2f} {dt * 1e3 / ms:>6.2f} {nefc:>8d} {share * 100:>8.0f} "
+                      f"{err.mean():>11.3f} {err.max():>10.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--templates", nargs="+", default=["jaw_hyoid_tongue", "frank"])
     ap.add_argument("--steps", type=int, default=80)
     ap.add_argument("--timestep", type=float, default=0.005)
+    ap.add_argument("--sweep", action="store_true", help="timestep/constraint sweep with accuracy (jaw_hyoid_tongue)")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.sweep:
+        sweep()
+        return
     if args.one:
         print(json.dumps(run_one(args.one, args.steps, args.timestep)))
         return

@@ -39,9 +39,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from converter.errors import InputError
-from converter.mjcf import muscles as mj_muscles
 from converter.mjcf import contacts as mj_contacts
 from converter.mjcf import material as mj_material
+from converter.mjcf import muscles as mj_muscles
 from converter.mjcf.tetsplit import split_to_tets
 from converter.template.model import (
     BodyPoint,
@@ -200,6 +200,55 @@ def _lumped_masses(nodes: np.ndarray, tets: np.ndarray, density: float) -> np.nd
     return m
 
 
+NODE_CHUNK = 500
+"""Node bodies are built in sub-specs of this many nodes and attached (see :func:`_add_node_bodies`)."""
+
+
+_DEFAULT_FIELDS = {"site": ("size", "group", "rgba"), "geom": ("contype", "conaffinity", "group"),
+                   "tendon": ("width", "rgba")}
+
+
+def _copy_default(src: mujoco.MjsDefault, dst: mujoco.MjsDefault) -> None:
+    """Copy the base scene's top-level site, geom and tendon defaults into another default class."""
+    for element, fields in _DEFAULT_FIELDS.items():
+        for f in fields:
+            setattr(getattr(dst, element), f, getattr(getattr(src, element), f))
+
+
+def _add_node_bodies(spec: mujoco.MjSpec, part: SoftPart, free: list[int], nodes: np.ndarray,
+                     masses: np.ndarray) -> None:
+    """Add a node body per free node: lumped mass, three damped world-axis slides, a vertex child.
+
+    A node body carries the lumped mass and three world-axis slides whose damping realises
+    mass-proportional Rayleigh damping (alpha m); the flex vertex is its jointless child body (with
+    the node's site), because MuJoCo refuses joint damping on a flex vertex body itself.
+
+    MjSpec's ``add_*`` calls cost time proportional to the number of elements already in the spec,
+    so adding the face's ~35k node elements one by one is quadratic (minutes). The bodies are
+    therefore built in small sub-specs of :data:`NODE_CHUNK` nodes, each attached to the world with
+    the part's name as prefix; each sub-spec's default class (renamed ``<part>_nodes<k>`` so the
+    attached classes do not collide) copies the base scene's defaults. Names, order and compiled
+    model are those of adding the bodies directly.
+    """
+    alpha = part.material.rayleigh_alpha
+    for k, start in enumerate(range(0, len(free), NODE_CHUNK)):
+        sub = mujoco.MjSpec()
+        sub.default.name = f"nodes{k}"
+        _copy_default(spec.default, sub.default)
+        for n in free[start:start + NODE_CHUNK]:
+            mass = max(float(masses[n]), 1e-7)
+            body = sub.worldbody.add_body(pos=nodes[n].tolist(), explicitinertial=True, mass=mass,
+                                          ipos=[0.0, 0.0, 0.0], inertia=[mass * 1e-6] * 3)
+            body.name = f"s{n}"  # + prefix "<part>_" = NODE_BODY
+            for ax, label in zip(_AXES, "xyz"):
+                joint = body.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax, damping=alpha * mass)
+                joint.name = f"{body.name}_{label}"
+            vertex = body.add_body()
+            vertex.name = f"v{n}"  # VERTEX_BODY
+            vertex.add_site().name = f"n{n}"  # VERTEX_SITE
+        spec.attach(sub, frame=spec.worldbody.add_frame(), prefix=f"{part.name}_")
+
+
 def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts: WriterOptions,
                    index: ModelIndex) -> dict[int, tuple[str, np.ndarray]]:
     """Add one soft part as a flex; returns node -> (body name, body-local position) for every node."""
@@ -234,29 +283,12 @@ def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts
                 owner[int(n)] = ("world", part.nodes[int(n)].copy())
     verts = np.unique(tets)
     vmap = {int(n): i for i, n in enumerate(verts)}
-    vertbody, vert = [], []
-    for n in verts:
-        n = int(n)
-        if n not in owner:
-            # A node body carries the lumped mass and three world-axis slides whose damping realises
-            # mass-proportional Rayleigh damping (alpha m); the flex vertex is its jointless child,
-            # because MuJoCo refuses joint damping on a flex vertex body itself.
-            # (Names are assigned after creation: MjSpec's add_* with a name argument checks it
-            # against every element, which is quadratic for the face's ~50k elements.)
-            mass = max(float(masses[n]), 1e-7)
-            node_body = spec.worldbody.add_body(pos=nodes[n].tolist(), explicitinertial=True, mass=mass,
-                                                ipos=[0.0, 0.0, 0.0], inertia=[mass * 1e-6] * 3)
-            node_body.name = NODE_BODY.format(part=part.name, node=n)
-            for ax, label in zip(_AXES, "xyz"):
-                j = node_body.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax, damping=part.material.rayleigh_alpha * mass)
-                j.name = f"{node_body.name}_{label}"
-            name = VERTEX_BODY.format(part=part.name, node=n)
-            b = node_body.add_body()
-            b.name = name
-            b.add_site().name = VERTEX_SITE.format(part=part.name, node=n)
-            owner[n] = (name, np.zeros(3))
-        vertbody.append(owner[n][0])
-        vert.extend(owner[n][1].tolist())
+    free = [int(n) for n in verts if int(n) not in owner]
+    _add_node_bodies(spec, part, free, nodes, masses)
+    for n in free:
+        owner[n] = (VERTEX_BODY.format(part=part.name, node=n), np.zeros(3))
+    vertbody = [owner[int(n)][0] for n in verts]
+    vert = np.concatenate([owner[int(n)][1] for n in verts]).tolist()
     el = mj_material.flex_elasticity(_constitutive(part), elastic3d=opts.elastic3d)
     flex = spec.add_flex(name=part.name, dim=3, radius=opts.vertex_radius, vertbody=vertbody, vert=vert,
                          elem=np.vectorize(vmap.get)(tets).ravel().tolist(), young=el.young,
@@ -265,7 +297,7 @@ def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts
     flex.elastic3d = opts.elastic3d
     index.flexes[part.name] = {
         "flex": part.name,
-        "n_tets": int(len(tets)),
+        "n_tets": len(tets),
         "vertex_nodes": verts.tolist(),
         "vertex_bodies": vertbody,
         "node_sites": {str(n): VERTEX_SITE.format(part=part.name, node=n) for n in verts if owner[int(n)][0].startswith(part.name + "_v")},
@@ -278,7 +310,7 @@ def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts
     return owner
 
 
-def _constitutive(part: SoftPart) -> "mj_material.Material":
+def _constitutive(part: SoftPart) -> mj_material.Material:
     """The template material of a soft part as the material module's constitutive law."""
     m = part.material
     if m.kind == "linear":
