@@ -14,10 +14,18 @@ therefore stores the same Young's modulus, Poisson ratio and damping, and ``mode
 ``elastic3d`` per flex: :func:`load_model` re-applies it (as does ``model.mjb``). Loading
 ``model.xml`` with plain ``MjModel.from_xml_path`` gives the same structure (nq, nv, nu) with the
 Saint Venant-Kirchhoff material.
+
+Loading: :func:`load_model` reads ``model.mjb`` when it is the compiled form of the ``model.xml``
+beside it (``model.json`` records the XML's sha256 and the MuJoCo version that wrote the binary),
+otherwise it compiles ``model.xml``. MuJoCo's XML parser is quadratic in the number of elements
+(the full template's XML takes minutes to parse, its binary well under a second), and the binary
+also keeps every number at full precision, where MJCF stores six significant digits. Edit
+``model.xml`` and the loader notices and compiles the XML instead.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -117,7 +125,10 @@ def _write(template: Template, folder: Path, opts: WriterOptions) -> None:
     (folder / "model.xml").write_text(xml, encoding="utf-8")
     (folder / "scene.xml").write_text(SCENE_TEMPLATE.read_text(encoding="utf-8"), encoding="utf-8")
     meta = {"frankmj_version": __version__, "template": template.name, "nq": model.nq, "nv": model.nv,
-            "nu": model.nu, "timestep": model.opt.timestep, **index.to_dict()}
+            "nu": model.nu, "timestep": model.opt.timestep,
+            "binary": {"file": "model.mjb", "mujoco_version": mujoco.__version__,
+                       "model_xml_sha256": hashlib.sha256(xml.encode("utf-8")).hexdigest()},
+            **index.to_dict()}
     (folder / "model.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
     (folder / "README.md").write_text(_readme(template, index, model), encoding="utf-8")
     check = mujoco.MjModel.from_xml_path(str(folder / "model.xml"))
@@ -146,5 +157,26 @@ def load_spec(folder: str | Path) -> mujoco.MjSpec:
 
 
 def load_model(folder: str | Path) -> mujoco.MjModel:
-    """Compile a model folder exactly as frankmj wrote it (SNH flex material included)."""
+    """The model of a folder exactly as frankmj wrote it (SNH flex material included).
+
+    Reads ``model.mjb`` when it is the compiled ``model.xml`` of the folder (same XML sha256, same
+    MuJoCo version), else compiles ``model.xml`` with the materials of ``model.json`` re-applied.
+    """
+    binary = binary_path(folder)
+    if binary is not None:
+        return mujoco.MjModel.from_binary_path(str(binary))
     return load_spec(folder).compile()
+
+
+def binary_path(folder: str | Path) -> Path | None:
+    """``model.mjb`` of a folder if it is the compiled form of its current ``model.xml``, else None."""
+    folder = Path(folder)
+    info = load_index(folder).get("binary")
+    if not info:
+        return None
+    mjb, xml = folder / info.get("file", "model.mjb"), folder / "model.xml"
+    if not (mjb.is_file() and xml.is_file()) or info.get("mujoco_version") != mujoco.__version__:
+        return None
+    if hashlib.sha256(xml.read_bytes()).hexdigest() != info.get("model_xml_sha256"):
+        return None
+    return mjb

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from converter.mjcf.export import load_index, load_model, write_model_folder
+from converter.mjcf.export import binary_path, load_index, load_model, load_spec, write_model_folder
 
 
 def test_folder_layout_and_reload(jht_folder):
@@ -24,6 +24,29 @@ def test_folder_layout_and_reload(jht_folder):
     assert scene.nu == exact.nu
     readme = (jht_folder / "README.md").read_text()
     assert "Buchaillard" in readme and "Badin" in readme
+
+
+def test_load_model_reads_the_binary_only_while_it_matches_the_xml(jht_folder, tmp_path):
+    import shutil
+
+    assert binary_path(jht_folder) == jht_folder / "model.mjb"
+    fast, from_xml = load_model(jht_folder), load_spec(jht_folder).compile()
+    # Same model: the binary keeps full precision where MJCF keeps six significant digits.
+    for field in ("body_mass", "body_pos", "dof_damping", "flex_vert", "site_pos", "actuator_gainprm",
+                  "tendon_lengthspring", "actuator_lengthrange", "qpos0"):
+        a, b = getattr(fast, field), getattr(from_xml, field)
+        assert a.shape == b.shape and np.allclose(a, b, rtol=1e-5, atol=1e-9), field
+    # The SNH material survives in the binary (its element data differ from the SVK of plain XML).
+    plain = mujoco.MjModel.from_xml_path(str(jht_folder / "model.xml"))
+    scale = np.abs(fast.flex_stiffness).max()  # 6-digit XML vertices perturb tiny elements by up to ~0.2 %
+    assert np.allclose(fast.flex_stiffness, from_xml.flex_stiffness, rtol=5e-3, atol=1e-3 * scale)
+    assert not np.allclose(fast.flex_stiffness, plain.flex_stiffness, rtol=1e-2, atol=1e-2 * scale)
+    edited = tmp_path / "edited"
+    shutil.copytree(jht_folder, edited)
+    xml = edited / "model.xml"
+    xml.write_text(xml.read_text().replace('<option timestep="0.005"', '<option timestep="0.002"'))
+    assert binary_path(edited) is None  # a hand-edited model.xml wins over the stale binary
+    assert load_model(edited).opt.timestep == pytest.approx(0.002)
 
 
 def test_model_json_names_resolve(jht_folder):
