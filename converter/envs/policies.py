@@ -97,9 +97,9 @@ class OpenLoopPolicy:
 class InversePolicy:
     """The per-step tracking QP of ``converter.inverse`` (Tang 2017, eq. 2.11) as a policy.
 
-    Each control step it linearises the real MuJoCo step around the previous action
-    (:class:`converter.inverse.linearize.FiniteDifferenceLinearizer`: one ``mj_step1`` and A + 1
-    ``mj_step2`` on scratch copies), builds the QP of :func:`converter.inverse.tracker.build_qp` for the
+    Each control step it linearises the real MuJoCo step around the previous action (the
+    linearizer ``config.derivative`` names: analytic by default, see
+    :func:`converter.inverse.linearize.make_linearizer`), builds the QP of :func:`converter.inverse.tracker.build_qp` for the
     target velocity ``v* = (x*(t+h) - x*(t)) / h + beta (x*(t) - x(t)) / h`` of the task's markers
     (weighted by ``marker_weights``) and solves it in the action space (actions are the QP's
     controls: the environment's gain matrix is the control matrix E). Needs ``n_sub_steps = 1``.
@@ -129,7 +129,7 @@ class InversePolicy:
 
     def reset(self, env) -> None:
         from converter.inverse.controls import ControlMap
-        from converter.inverse.linearize import FiniteDifferenceLinearizer
+        from converter.inverse.linearize import make_linearizer
 
         task, physics = env.task, env.physics
         if abs(env.control_timestep() - physics.timestep()) > 1e-12:
@@ -140,8 +140,7 @@ class InversePolicy:
         self._controls = ControlMap(names, task.action_map.gains, [[] for _ in names], [])
         self._task, self._data, self._h = task, physics.data.ptr, float(physics.timestep())
         self._sites = np.asarray(task.marker_site_ids, int)
-        self._lin = FiniteDifferenceLinearizer(physics.model.ptr, self._sites, self._controls,
-                                               delta=self.config.fd_delta, threads=self.config.threads)
+        self._lin = make_linearizer(physics.model.ptr, self._sites, self._controls, self.config)
         self._rows = np.repeat(np.asarray(task.marker_weights, float), 3)
         self._a = np.zeros(len(names))
 

@@ -1,7 +1,8 @@
 """Inverse tracking (Tang 2017, eq. 2.11): per-step activation QP that makes model markers follow targets.
 
 * :mod:`~converter.inverse.controls` -- QP controls (muscles or exciter groups, bilateral option).
-* :mod:`~converter.inverse.linearize` -- the affine map a -> next-step marker velocities from MuJoCo.
+* :mod:`~converter.inverse.linearize` -- the affine map a -> next-step marker velocities from MuJoCo:
+  analytic (its effective metric, one sparse factorisation) or finite differences.
 * :mod:`~converter.inverse.tracker` -- the QP loop (weights wm/wa/wd, position feedback, per-marker weights).
 * :mod:`~converter.inverse.targets` -- target trajectories (``.npz``), dorsum marker selection, palate targets.
 * :mod:`~converter.inverse.scenario` -- ``[targets]``/``[tracking]`` sections of scenario TOML files.

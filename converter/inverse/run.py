@@ -10,7 +10,12 @@ import numpy as np
 
 from converter.inverse import outputs
 from converter.inverse.controls import ControlMap
-from converter.inverse.scenario import InverseScenario, make_controls, make_targets, predefined_controls
+from converter.inverse.scenario import (
+    InverseScenario,
+    make_controls,
+    make_targets,
+    predefined_controls,
+)
 from converter.inverse.targets import TargetTrajectory
 from converter.inverse.tracker import Tracker, TrackingResult
 
@@ -46,6 +51,9 @@ def run_inverse(scn: InverseScenario, handle, *, progress: Callable[[str, float]
         summ["absent_controls"] = controls.absent
     if "rise_mm" in info:
         summ["target_rise_mm"] = info["rise_mm"]
+        summ["target_clearance_mm"] = info["clearance_mm"]
+        summ["held_markers"] = info["hold"]
+        summ["held_markers_settle_drift_mm"] = info["settle_drift_mm"]
     if "forward_program" in info:
         summ["dropped_absent_muscles"] = info["forward_program"].dropped
         # diagnostic: the active set once the predefined program starts (after settling under gravity)

@@ -11,9 +11,12 @@ read by :func:`converter.sim.scenario.load_scenario`), plus::
     tongue = { dorsum = 35 }  # or a list of site names; dorsum = N uses targets.dorsum_sites
     jaw = ["marker_lowerincisor", "marker_ltmj", "marker_rtmj"]   # site names (any rigid-body sites)
     weights = { tongue = 1.0, jaw = 1.0 }                         # per-part marker weights
-    rise_start = 0.10         # "palate": targets start rising (s); jaw targets stay at t = 0
+    rise_start = 0.10         # "palate": targets start rising (s) from where the markers settled (controls 0)
     rise_end = 0.17           # "palate": tongue targets touch the palate
-    clearance = 0.0           # "palate": stop this far (m) below the maxilla surface
+    clearance = "contact"     # "palate": stop this far (m) below the maxilla surface; "contact" = the
+                              # tongue flex's contact radius (a vertex touches the palate at that distance)
+    hold = "settled"          # "palate": the other markers (jaw) are held where they settled at
+                              # rise_start ("settled") or at their t = 0 positions ("initial")
 
     [tracking]
     controls = ["GGP", "bi_ad", ...]  # exciter groups or muscles (default: every muscle)
@@ -25,6 +28,11 @@ read by :func:`converter.sim.scenario.load_scenario`), plus::
     velocity_scale = 1000.0   # residual in mm/s (ArtiSynth's units)
     damping_form = "h2"       # wd/h^2 (issue 6) or "h" (ArtiSynth's DampingTerm)
     relinearize = 0           # extra linearisations per step around the QP solution
+    derivative = "analytic"   # B from MuJoCo's effective metric ("fd": finite differences of mj_step2)
+    reuse = 1                 # analytic: refactor B every `reuse` steps (the base point is exact every step)
+    reuse_tolerance = 0.001   # ... and early after a step mispredicted by more than this (m/s)
+    factor_backend = "auto"   # analytic: "cholmod" (cvxopt, optional), "splu" (scipy), "auto"
+    fd_delta = 0.001          # fd: secant step
     track_from = 0.0          # before this time the controls are 0 (settling under gravity)
     end = 0.4                 # default: the last target time
     solver = "daqp"
@@ -67,7 +75,8 @@ class InverseScenario:
     config: TrackingConfig
     rise_start: float
     rise_end: float
-    clearance: float
+    clearance: float | str
+    hold: str = "settled"
 
     @property
     def name(self) -> str:
@@ -99,9 +108,11 @@ def load_inverse_scenario(path: str | Path) -> InverseScenario:
     kw = {k: v for k, v in tr.items() if k in allowed}
     try:
         cfg = TrackingConfig(**kw)
-        for f in ("wm", "wa", "wd", "position_gain", "velocity_scale", "fd_delta", "track_from", "active_threshold"):
+        for f in ("wm", "wa", "wd", "position_gain", "velocity_scale", "fd_delta", "track_from", "active_threshold",
+                  "reuse_tolerance"):
             setattr(cfg, f, float(getattr(cfg, f)))
-        cfg.relinearize, cfg.threads = int(cfg.relinearize), int(cfg.threads)
+        cfg.relinearize, cfg.threads, cfg.reuse = int(cfg.relinearize), int(cfg.threads), int(cfg.reuse)
+        cfg.derivative, cfg.factor_backend = str(cfg.derivative), str(cfg.factor_backend)
         if cfg.end is not None:
             cfg.end = float(cfg.end)
     except (TypeError, ValueError) as exc:
@@ -110,6 +121,15 @@ def load_inverse_scenario(path: str | Path) -> InverseScenario:
     controls = tr.get("controls")
     if controls is not None and (not isinstance(controls, list) or not all(isinstance(c, str) for c in controls)):
         raise InputError(f"{path}: [tracking] controls must be a list of names")
+    clearance = tg.get("clearance", 0.0)
+    if clearance != "contact":
+        try:
+            clearance = float(clearance)
+        except (TypeError, ValueError):
+            raise InputError(f"{path}: [targets] clearance must be a distance (m) or \"contact\"") from None
+    hold = str(tg.get("hold", "settled"))
+    if hold not in ("settled", "initial"):
+        raise InputError(f"{path}: [targets] hold must be \"settled\" or \"initial\", got {hold!r}")
     weights = tg.get("weights", {})
     if not isinstance(weights, dict):
         raise InputError(f"{path}: [targets] weights must be a table part -> weight")
@@ -118,7 +138,7 @@ def load_inverse_scenario(path: str | Path) -> InverseScenario:
         part_weights={str(k): float(v) for k, v in weights.items()}, controls=controls,
         bilateral=bool(tr.get("bilateral", False)), config=cfg,
         rise_start=float(tg.get("rise_start", base.protocol.settle)),
-        rise_end=float(tg.get("rise_end", base.protocol.ramp_end)), clearance=float(tg.get("clearance", 0.0)),
+        rise_end=float(tg.get("rise_end", base.protocol.ramp_end)), clearance=clearance, hold=hold,
     )
 
 
@@ -187,7 +207,7 @@ def make_targets(scn: InverseScenario, handle, *, progress=None) -> tuple[Target
             raise InputError("the forward run that generates the targets went unstable")
         info = {"forward_program": program, "forward_ctrl": traj.ctrl, "forward_time": traj.time}
         return TargetTrajectory(traj.time, site_positions(m, traj.qpos, ids), names, parts, weights), info
-    # palate: tongue markers rise vertically to the maxilla, the others stay at their t = 0 positions
+    # palate: tongue markers rise vertically to the maxilla, the others are held (settled or t = 0 positions)
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     x0 = d.site_xpos[ids].copy()
@@ -202,14 +222,20 @@ def make_targets(scn: InverseScenario, handle, *, progress=None) -> tuple[Target
     mujoco.mj_kinematics(m, ds)
     xs = ds.site_xpos[ids].copy()
     tongue = np.array([p == "tongue" for p in parts])
-    goal = x0.copy()
+    clearance = scn.clearance
+    if clearance == "contact":
+        fid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_FLEX, "tongue")
+        clearance = float(m.flex_radius[fid]) if fid >= 0 else 0.0
+    held = xs if scn.hold == "settled" else x0
+    goal = held.copy()
     if tongue.any():
-        goal[tongue] = palate_contact_points(m, xs[tongue], clearance=scn.clearance)
-    pos = np.repeat(x0[None], len(t), axis=0)
+        goal[tongue] = palate_contact_points(m, xs[tongue], clearance=clearance)
     s = ramp(t, scn.rise_start, scn.rise_end)[:, None, None]
+    pos = np.repeat(held[None], len(t), axis=0)
     pos[:, tongue] = (1 - s) * xs[tongue][None] + s * goal[tongue][None]
-    pos[t < scn.rise_start] = np.where(tongue[None, :, None], xs[None], x0[None])[0]
-    info = {"rise_mm": (1e3 * np.linalg.norm(goal[tongue] - xs[tongue], axis=1)).round(2).tolist()}
+    info = {"rise_mm": (1e3 * np.linalg.norm(goal[tongue] - xs[tongue], axis=1)).round(2).tolist(),
+            "clearance_mm": round(1e3 * clearance, 3), "hold": scn.hold,
+            "settle_drift_mm": (1e3 * np.linalg.norm(xs[~tongue] - x0[~tongue], axis=1)).round(3).tolist()}
     return TargetTrajectory(t, pos, names, parts, weights), info
 
 

@@ -74,7 +74,7 @@ class TargetTrajectory:
         np.savez_compressed(path, time=self.time, positions=self.positions, names=np.array(self.names),
                             parts=np.array(self.parts), weights=self.weights)
 
-    def select(self, names: list[str]) -> "TargetTrajectory":
+    def select(self, names: list[str]) -> TargetTrajectory:
         """The sub-trajectory of the given markers, in that order."""
         pos = {n: i for i, n in enumerate(self.names)}
         missing = [n for n in names if n not in pos]
@@ -190,32 +190,48 @@ def dorsum_sites(model: mujoco.MjModel, index: dict, count: int = 35, flex: str 
 
 
 def palate_contact_points(model: mujoco.MjModel, start: np.ndarray, geom: str = "maxilla",
-                          clearance: float = 0.0) -> np.ndarray:
-    """(n, 3) points where vertical rays from ``start`` (n, 3) first hit ``geom``, lowered by ``clearance`` (m)."""
+                          clearance: float = 0.0, flex: str | None = "tongue") -> np.ndarray:
+    """(n, 3) points where vertical rays from ``start`` (n, 3) first meet the bone of ``geom``, lowered
+    by ``clearance`` (m).
+
+    With ``flex`` (the default, "tongue"), the surface is the one that flex collides with: the first
+    geom hit on the body of ``geom`` whose contype/conaffinity pair with the flex's (the contact slabs
+    that follow the maxilla, up to 0.13 mm below its mesh under the tongue blade); without such geoms,
+    or with ``flex=None``, the geom ``geom`` itself.
+    """
     gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, geom)
     if gid < 0:
         raise InputError(f"the model has no geom '{geom}' to raise the targets to")
+    accept = {gid}
+    fid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, flex) if flex else -1
+    if fid >= 0:
+        body = int(model.geom_bodyid[gid])
+        ct, ca = int(model.flex_contype[fid]), int(model.flex_conaffinity[fid])
+        coll = {g for g in range(model.ngeom) if int(model.geom_bodyid[g]) == body
+                and (int(model.geom_conaffinity[g]) & ct or int(model.geom_contype[g]) & ca)}
+        if coll:
+            accept = coll
     d = mujoco.MjData(model)
     mujoco.mj_forward(model, d)
     out = []
     geomid = np.zeros(1, np.int32)
-    groups = np.ones(6, np.uint8)
+    up = np.array([0.0, 0.0, 1.0])
     for p in np.asarray(start, float):
-        # mj_ray with bodyexclude=-1 over every geom, then accept only the named one: step past others
+        # mj_ray over every geom group (None), then step past geoms that are not accepted
         origin = p.copy()
         hit = None
-        for _ in range(8):
-            dist = mujoco.mj_ray(model, d, origin, np.array([0.0, 0.0, 1.0]), groups, 1, -1, geomid)
+        for _ in range(32):
+            dist = mujoco.mj_ray(model, d, origin, up, None, 1, -1, geomid)
             if dist < 0:
                 break
-            q = origin + dist * np.array([0.0, 0.0, 1.0])
-            if int(geomid[0]) == gid:
+            q = origin + dist * up
+            if int(geomid[0]) in accept:
                 hit = q
                 break
-            origin = q + np.array([0.0, 0.0, 1e-6])
+            origin = q + 1e-6 * up
         if hit is None:
             raise InputError(f"no '{geom}' above the point {np.round(p, 4).tolist()}")
-        out.append(hit - np.array([0.0, 0.0, clearance]))
+        out.append(hit - clearance * up)
     return np.array(out)
 
 

@@ -6,10 +6,14 @@ At each step i (time t_i -> t_{i+1} = t_i + h) the activations a (nc,) solve
     s.t.   0 <= a <= 1
 
 * v_{i+1}(a) = v0 + H (a - a0): next-step marker velocities, affine in a
-  (:mod:`converter.inverse.linearize`), re-linearised every step at a0 = a_prev (and, with
-  ``relinearize = k``, k more times at the last QP solution: a few Gauss-Newton passes that remove
-  the Peck-muscle curvature; on the tongue model it chatters when a bite contact switches, so the
-  shipped scenarios use 0).
+  (:mod:`converter.inverse.linearize`), re-linearised every step at a0 = a_prev, with the base point
+  v0 from the real step at a0 and ``H`` from MuJoCo's effective metric (``derivative = "analytic"``,
+  default; ``reuse = k`` keeps ``H``'s joint-space part for up to k steps, refactoring early after a
+  step whose marker velocities missed the prediction by more than ``reuse_tolerance``, 1 mm/s by
+  default) or from finite differences (``"fd"``). With ``relinearize = k`` the step is linearised
+  k more times at the last QP solution (fresh base point and ``H``): Gauss-Newton passes on the
+  curvature of the Peck muscles, whose response is strongly concave near u = 0
+  (``scenarios/inverse_a.toml``); the protrusion scenario uses 2, the /a/ recreation 0.
 * Target velocity with position feedback (documented gain ``position_gain`` = beta):
 
       v* = (x*(t_{i+1}) - x*(t_i)) / h  +  beta (x*(t_i) - x_i) / h
@@ -40,10 +44,11 @@ import numpy as np
 
 from converter.errors import InputError
 from converter.inverse.controls import ControlMap
-from converter.inverse.linearize import AffineMap, FiniteDifferenceLinearizer
+from converter.inverse.linearize import FACTOR_BACKENDS, AffineMap, make_linearizer
 from converter.inverse.targets import TargetTrajectory
 
 QP_SOLVERS = ("daqp", "osqp", "lsq")
+DERIVATIVES = ("analytic", "fd")
 
 
 @dataclass
@@ -58,6 +63,10 @@ class TrackingConfig:
     damping_form: str = "h2"
     solver: str = "daqp"
     relinearize: int = 0
+    derivative: str = "analytic"
+    reuse: int = 1
+    reuse_tolerance: float = 1e-3
+    factor_backend: str = "auto"
     fd_delta: float = 1e-3
     threads: int = 1
     track_from: float = 0.0
@@ -77,23 +86,46 @@ class TrackingConfig:
             raise InputError(f"solver must be one of {QP_SOLVERS}, got {self.solver!r}")
         if self.relinearize < 0:
             raise InputError("relinearize must be >= 0")
+        if self.derivative not in DERIVATIVES:
+            raise InputError(f"derivative must be one of {DERIVATIVES}, got {self.derivative!r}")
+        if self.reuse < 1:
+            raise InputError("reuse must be >= 1 (1 = a fresh derivative every step)")
+        if self.reuse_tolerance <= 0:
+            raise InputError("reuse_tolerance must be positive (m/s)")
+        if self.factor_backend not in FACTOR_BACKENDS:
+            raise InputError(f"factor_backend must be one of {FACTOR_BACKENDS}, got {self.factor_backend!r}")
 
 
 @dataclass
 class StepTiming:
-    """Accumulated wall-clock seconds of the tracking loop."""
+    """Accumulated wall-clock seconds of the tracking loop.
+
+    Per tracked step: ``derivative`` (the linearisation: base point and B, see
+    :mod:`converter.inverse.linearize`), ``qp`` (building and solving the QP) and ``step`` (the real
+    step: ``mj_step1`` before the linearisation and ``mj_step2`` with the chosen activations, plus the
+    prediction check). Steps before ``track_from`` (plain ``mj_step`` with controls 0) are counted
+    apart in ``settle_step_s``.
+    """
 
     derivative_s: float = 0.0
     qp_s: float = 0.0
-    step_s: float = 0.0
+    tracked_step_s: float = 0.0
+    settle_step_s: float = 0.0
     n_steps: int = 0
+    n_tracked: int = 0
     n_linearizations: int = 0
+    n_refreshes: int = 0  # linearisations that computed a fresh B (all of them for "fd")
+
+    @property
+    def step_s(self) -> float:
+        return self.tracked_step_s + self.settle_step_s
 
     def per_step_ms(self) -> dict[str, float]:
-        n = max(self.n_steps, 1)
+        """Milliseconds per *tracked* step: derivative, qp, step and their total."""
+        n = max(self.n_tracked, 1)
         return {"derivative": 1e3 * self.derivative_s / n, "qp": 1e3 * self.qp_s / n,
-                "step": 1e3 * self.step_s / n,
-                "total": 1e3 * (self.derivative_s + self.qp_s + self.step_s) / n}
+                "step": 1e3 * self.tracked_step_s / n,
+                "total": 1e3 * (self.derivative_s + self.qp_s + self.tracked_step_s) / n}
 
 
 @dataclass
@@ -207,12 +239,16 @@ class Tracker:
         self.site_ids = np.asarray(self.site_ids, int)
         if len(self.site_ids) != self.targets.n:
             raise InputError("one model site per target marker is needed")
-        self.linearizer = FiniteDifferenceLinearizer(self.model, self.site_ids, self.controls,
-                                                     delta=self.config.fd_delta, threads=self.config.threads)
+        self.linearizer = make_linearizer(self.model, self.site_ids, self.controls, self.config)
         self.row_weights = np.repeat(self.targets.weights, 3)
 
-    def run(self, data: mujoco.MjData | None = None, *,
+    def run(self, data: mujoco.MjData | None = None, *, a0: np.ndarray | None = None,
             progress: Callable[[float], None] | None = None) -> TrackingResult:
+        """Track from ``data`` (default: the model's rest state, after ``mj_forward``) to ``config.end``.
+
+        ``a0``: the activations in effect before the first step (default 0): the damping term of
+        the first QP and the first linearisation point.
+        """
         m, cfg = self.model, self.config
         h = float(m.opt.timestep)
         d = data if data is not None else mujoco.MjData(m)
@@ -223,7 +259,9 @@ class Tracker:
         if n_steps < 1:
             raise InputError(f"nothing to track: end {end} s is not after the start {d.time} s")
         nc = self.controls.n
-        a_prev = np.zeros(nc)
+        a_prev = np.zeros(nc) if a0 is None else np.clip(np.asarray(a0, float), 0.0, 1.0)
+        if a_prev.shape != (nc,):
+            raise InputError(f"a0 needs {nc} activations")
         timing = StepTiming()
         rec: dict[str, list] = {k: [] for k in ("t", "a", "x", "xs", "f", "q", "tr", "pe")}
 
@@ -250,13 +288,17 @@ class Tracker:
                 a = np.zeros(nc)
                 d.ctrl[:] = self.controls.ctrl(a)
                 mujoco.mj_step(m, d)
-                timing.step_s += time.perf_counter() - tic
+                timing.settle_step_s += time.perf_counter() - tic
                 pred_err = 0.0
             else:
                 tic = time.perf_counter()
-                lin = self.linearizer.linearize(d, a_prev)  # runs mj_step1 on d
+                mujoco.mj_step1(m, d)  # the real step's first half (positions, velocities)
+                step1 = time.perf_counter() - tic
+                tic = time.perf_counter()
+                lin = self.linearizer.linearize(d, a_prev, step1_done=True)
                 timing.derivative_s += time.perf_counter() - tic
                 timing.n_linearizations += 1
+                timing.n_refreshes += int(getattr(self.linearizer.timing, "refreshed", True))
                 x = marker_positions(d, self.site_ids)
                 xs0, xs1 = self.targets.at(t0), self.targets.at(t1)
                 v_star = ((xs1 - xs0) / h + cfg.position_gain * (xs0 - x) / h).ravel()
@@ -264,9 +306,10 @@ class Tracker:
                 for it in range(cfg.relinearize + 1):
                     if it > 0:
                         tic = time.perf_counter()
-                        lin = self.linearizer.linearize(d, a, step1_done=True)
+                        lin = self.linearizer.linearize(d, a, step1_done=True, refresh=True)
                         timing.derivative_s += time.perf_counter() - tic
                         timing.n_linearizations += 1
+                        timing.n_refreshes += 1
                     tic = time.perf_counter()
                     qp = build_qp(lin, v_star, a_prev, self.row_weights, cfg, h)
                     sol = solve_box_qp(qp.P, qp.q, cfg.solver, a)
@@ -281,7 +324,10 @@ class Tracker:
                 J = self.linearizer.last_jacobian
                 mujoco.mj_step2(m, d)
                 pred_err = float(np.abs(J @ d.qvel - v_pred).max())
-                timing.step_s += time.perf_counter() - tic
+                if pred_err > cfg.reuse_tolerance and hasattr(self.linearizer, "invalidate"):
+                    self.linearizer.invalidate()  # a reused slope mispredicted: refactor at the next step
+                timing.tracked_step_s += step1 + time.perf_counter() - tic
+                timing.n_tracked += 1
             timing.n_steps += 1
             if not np.isfinite(d.qpos).all():
                 stable = False

@@ -48,6 +48,8 @@ def test_shipped_scenarios_parse():
     assert p.source == "palate" and p.bilateral and len(p.marker_spec["tongue"]) == 6 and len(p.marker_spec["jaw"]) == 3
     assert (p.config.wa, p.config.wd, p.config.track_from) == (0.05, 0.05, 0.1)
     assert (p.rise_start, p.rise_end, p.base.protocol.end) == (0.1, 0.17, 0.2)
+    assert (p.clearance, p.hold, p.part_weights["jaw"], p.config.relinearize) == ("contact", "settled", 10.0, 2)
+    assert a.config.derivative == p.config.derivative == "analytic" and a.config.reuse == 1
 
 
 @pytest.mark.parametrize("bad, msg", [
@@ -55,6 +57,10 @@ def test_shipped_scenarios_parse():
     ('[targets]\nsource = "file"\n', "targets ="),
     ('[targets]\njaw = ["marker_ltmj"]\n[tracking]\nwm = 0\n', "wm"),
     ('[targets]\njaw = ["marker_ltmj"]\n[tracking]\nbogus = 1\n', "unknown"),
+    ('[targets]\njaw = ["marker_ltmj"]\n[tracking]\nderivative = "magic"\n', "derivative"),
+    ('[targets]\njaw = ["marker_ltmj"]\n[tracking]\nreuse = 0\n', "reuse"),
+    ('[targets]\nsource = "palate"\njaw = ["marker_ltmj"]\nclearance = "touch"\n', "clearance"),
+    ('[targets]\nsource = "palate"\njaw = ["marker_ltmj"]\nhold = "later"\n', "hold"),
 ])
 def test_bad_scenarios_raise_input_error(tmp_path, bad, msg):
     p = tmp_path / "bad.toml"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from converter.inverse.controls import build_control_map
-from converter.inverse.linearize import FiniteDifferenceLinearizer
+from converter.inverse.linearize import AnalyticLinearizer, FiniteDifferenceLinearizer
 from converter.inverse.targets import dorsum_sites
 from converter.inverse.tracker import Tracker, TrackingConfig
 
@@ -27,9 +27,11 @@ def test_dorsum_selection_is_reproducible(tongue_handle):
     assert np.abs(y).max() < 0.012  # within 12 mm of the mid-sagittal plane
 
 
-def test_tongue_fibre_map_is_affine_on_the_full_model(tongue_handle):
+@pytest.mark.parametrize("derivative", ["fd", "analytic"])
+def test_tongue_fibre_map_is_affine_on_the_full_model(tongue_handle, derivative):
     """Random tongue activations (jaw openers held at 0.1, so the jaw stays on its posterior wall and
-    the constraint set does not change): the constant-force columns predict a real step to 1e-6."""
+    the constraint set does not change): the constant-force columns predict a real step to 1e-6,
+    with the secant map and with the analytic one."""
     h = tongue_handle
     m = h.model
     controls = build_control_map(h.index, h.actuator_id, m.nu, TONGUE + ["bi_ad", "bi_pd"])
@@ -40,7 +42,8 @@ def test_tongue_fibre_map_is_affine_on_the_full_model(tongue_handle):
     for k in range(30):  # past the first 0.1 s, while the jaw still slides on the bite stops
         d.ctrl[:] = controls.ctrl(a_mid * min(1.0, k / 10))
         mujoco.mj_step(m, d)
-    lin = FiniteDifferenceLinearizer(m, sites, controls, delta=1e-2)
+    lin = FiniteDifferenceLinearizer(m, sites, controls, delta=1e-2) if derivative == "fd" \
+        else AnalyticLinearizer(m, sites, controls)
     work = mujoco.MjData(m)
     mujoco.mj_copyData(work, m, d)
     amap = lin.linearize(work, a_mid)
@@ -53,8 +56,33 @@ def test_tongue_fibre_map_is_affine_on_the_full_model(tongue_handle):
         e.ctrl[:] = controls.ctrl(a)
         mujoco.mj_step(m, e)
         rel = np.linalg.norm(amap.predict_qvel(a) - e.qvel) / np.linalg.norm(e.qvel - amap.qvel0)
-        print(f"full tongue, random tongue activations: relative error {rel:.1e}")
+        print(f"full tongue, random tongue activations ({derivative}): relative error {rel:.1e}")
         assert rel < 1e-6, rel
+
+
+def test_analytic_map_equals_finite_differences_on_the_full_model(tongue_handle):
+    """Tongue fibre columns to 1e-8 relative; the Peck jaw-opener columns within their tangent error."""
+    h = tongue_handle
+    m = h.model
+    controls = build_control_map(h.index, h.actuator_id, m.nu, TONGUE + ["bi_ad", "bi_pd"])
+    sites = np.array([h.site_id[s] for s in ("tongue_n869", "tongue_n912", "marker_lowerincisor")])
+    d = mujoco.MjData(m)
+    a_mid = np.full(controls.n, 0.05)
+    a_mid[-2:] = 0.1
+    for k in range(30):
+        d.ctrl[:] = controls.ctrl(a_mid * min(1.0, k / 10))
+        mujoco.mj_step(m, d)
+    maps = []
+    for lin in (AnalyticLinearizer(m, sites, controls), FiniteDifferenceLinearizer(m, sites, controls, delta=1e-4)):
+        work = mujoco.MjData(m)
+        mujoco.mj_copyData(work, m, d)
+        maps.append(lin.linearize(work, a_mid))
+    an, fd = maps
+    np.testing.assert_array_equal(an.qvel0, fd.qvel0)
+    col = np.linalg.norm(an.B - fd.B, axis=0) / np.linalg.norm(fd.B, axis=0)
+    print("analytic vs fd, relative error per column:", dict(zip(controls.names, col.round(6))))
+    assert col[: len(TONGUE)].max() < 1e-8
+    assert col[len(TONGUE):].max() < 2e-2
 
 
 def test_random_tongue_program_is_recovered(tongue_handle, programs):

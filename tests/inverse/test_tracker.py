@@ -7,9 +7,9 @@ import pytest
 
 from converter.errors import InputError
 from converter.inverse.controls import build_control_map
+from converter.inverse.linearize import AffineMap
 from converter.inverse.targets import TargetTrajectory
 from converter.inverse.tracker import Tracker, TrackingConfig, build_qp, solve_box_qp
-from converter.inverse.linearize import AffineMap
 from converter.sim.forward import ModelHandle
 
 

@@ -1,0 +1,179 @@
+"""The analytic affine map (MuJoCo's effective metric, one sparse factorisation) against real steps
+and finite differences.
+
+* Fixed-gain actuators (the constant-force fibres of the synthetic flex, like the tongue's):
+  ``qvel_next`` is affine in ctrl, so the analytic map must predict a real ``mj_step`` for *random*
+  activations within 1e-6 relative (issue 6's affine-map test; measured 2e-9).
+* Peck muscles (jaw_hyoid, ``gaintype="muscle"``): the map is a tangent, exact only at a0. Against a
+  centred finite difference of the real step it is within 2 % (5 % for the worst column) (measured 5e-4 .. 7e-3
+  relative in Frobenius norm): MuJoCo also corrects each constraint row's impedance by the
+  effective metric's diagonal, which the muscles' ctrl-dependent metric terms change; that small
+  dependence is not differentiated.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from converter.inverse.controls import build_control_map
+from converter.inverse.linearize import (
+    AnalyticLinearizer,
+    FiniteDifferenceLinearizer,
+    _gain_and_slopes,
+    cholmod_available,
+    effective_metric,
+    quadratic_rows,
+)
+from converter.sim.forward import ModelHandle
+
+BACKENDS = ["splu", pytest.param("cholmod", marks=pytest.mark.skipif(not cholmod_available(),
+                                                                      reason="cvxopt not installed"))]
+
+
+def _copy(m, d):
+    e = mujoco.MjData(m)
+    mujoco.mj_copyData(e, m, d)
+    return e
+
+
+def _real_next(m, d, controls, a, qfrc=None) -> np.ndarray:
+    e = _copy(m, d)
+    e.ctrl[:] = controls.ctrl(a)
+    if qfrc is not None:
+        e.qfrc_applied[:] = qfrc
+    mujoco.mj_step(m, e)
+    return e.qvel.copy()
+
+
+def _rel(pred, real, base) -> float:
+    return float(np.linalg.norm(pred - real) / max(np.linalg.norm(real - base), 1e-300))
+
+
+@pytest.fixture(scope="module")
+def synth(synthetic):
+    m, index = synthetic
+    h = ModelHandle(m, index)
+    controls = build_control_map(index, h.actuator_id, m.nu, ["f0", "f1", "f2", "f3"])
+    sites = np.array([h.site_id[f"n{i}"] for i in range(1, 5)])
+    d = mujoco.MjData(m)
+    for k in range(20):
+        d.ctrl[:] = 0.3 + 0.2 * np.sin(0.2 * k + np.arange(4))
+        mujoco.mj_step(m, d)
+    return m, controls, sites, d
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_fixed_gain_map_predicts_real_steps_for_random_activations(synth, backend):
+    m, controls, sites, d = synth
+    lin = AnalyticLinearizer(m, sites, controls, backend=backend)
+    work = _copy(m, d)
+    rng = np.random.default_rng(4)
+    amap = lin.linearize(work, rng.uniform(0, 1, controls.n))
+    assert work.time == d.time and np.array_equal(work.qpos, d.qpos)  # not advanced
+    J = lin.last_jacobian
+    worst = 0.0
+    for _ in range(10):
+        a = rng.uniform(0, 1, controls.n)
+        q = _real_next(m, d, controls, a)
+        worst = max(worst, _rel(amap.predict(a), J @ q, amap.v0), _rel(amap.predict_qvel(a), q, amap.qvel0))
+    print(f"synthetic flex, analytic ({backend}): worst relative error {worst:.1e}")
+    assert worst < 1e-6, worst
+
+
+def test_analytic_equals_finite_differences_and_base_point_is_the_real_step(synth):
+    m, controls, sites, d = synth
+    a0 = np.full(controls.n, 0.4)
+    an = AnalyticLinearizer(m, sites, controls).linearize(_copy(m, d), a0)
+    fd = FiniteDifferenceLinearizer(m, sites, controls, delta=0.1).linearize(_copy(m, d), a0)
+    np.testing.assert_array_equal(an.qvel0, fd.qvel0)
+    np.testing.assert_allclose(an.qvel0, _real_next(m, d, controls, a0), rtol=0, atol=1e-14)
+    assert np.linalg.norm(an.B - fd.B) / np.linalg.norm(fd.B) < 1e-8
+
+
+def test_reuse_keeps_the_slope_and_refreshes_every_k(synth):
+    m, controls, sites, d = synth
+    lin = AnalyticLinearizer(m, sites, controls, reuse=3)
+    work = _copy(m, d)
+    a = np.full(controls.n, 0.2)
+    refreshed, Bs = [], []
+    for _ in range(5):
+        amap = lin.linearize(work, a)
+        refreshed.append(lin.timing.refreshed)
+        Bs.append(amap.B)
+        # the base point is the real step of this state every time
+        np.testing.assert_allclose(amap.qvel0, _real_next(m, work, controls, a), rtol=0, atol=1e-14)
+        work.ctrl[:] = controls.ctrl(a)
+        mujoco.mj_step2(m, work)
+    assert refreshed == [True, False, False, True, False]
+    assert Bs[1] is Bs[0] and Bs[3] is not Bs[0]
+    lin.linearize(work, a, refresh=True)
+    assert lin.timing.refreshed
+    lin.invalidate()  # what the tracker does after a mispredicted step (reuse_tolerance)
+    lin.linearize(work, a)
+    assert lin.timing.refreshed
+
+
+@pytest.fixture(scope="module")
+def jaw(jaw_hyoid_handle):
+    h = jaw_hyoid_handle
+    m = h.model
+    controls = build_control_map(h.index, h.actuator_id, m.nu, None, bilateral=True)
+    sites = np.array([h.site_id[s] for s in ("marker_lowerincisor", "marker_ltmj", "marker_hyoidCom")])
+    a_open = np.zeros(controls.n)
+    a_open[[controls.names.index("bi_ad"), controls.names.index("bi_pd")]] = 0.15
+    d = mujoco.MjData(m)
+    for k in range(30):  # the jaw opens against its posterior wall: an active joint-limit row
+        d.ctrl[:] = controls.ctrl(a_open * min(1.0, k / 10))
+        mujoco.mj_step(m, d)
+    return m, controls, sites, d, a_open
+
+
+def test_metric_is_the_step_response_to_applied_forces(jaw):
+    """h A^-1 = d qvel_next / d qfrc_applied (finite differences over all 9 dofs), with the active set
+    decided from the solution (the jaw's limit row carries force)."""
+    m, controls, sites, d, a0 = jaw
+    lin = AnalyticLinearizer(m, sites, controls)
+    lin.linearize(_copy(m, d), a0)
+    s = lin._scratch
+    A = effective_metric(m, s).toarray()
+    assert len(quadratic_rows(m, s)) == 2
+    base = _real_next(m, d, controls, a0)
+    G = np.column_stack([(_real_next(m, d, controls, a0, 1e-4 * np.eye(m.nv)[i]) - base) / 1e-4
+                         for i in range(m.nv)])
+    rel = np.linalg.norm(m.opt.timestep * np.linalg.inv(A) - G) / np.linalg.norm(G)
+    assert rel < 1e-8, rel
+
+
+def test_peck_slopes_match_mujoco_metric_terms(jaw):
+    """u * max(0, -d gain / d length) from mju_muscleGain equals the stiffness MuJoCo put in the metric."""
+    m, controls, sites, d, a0 = jaw
+    rng = np.random.default_rng(0)
+    lin = AnalyticLinearizer(m, sites, controls)
+    lin.linearize(_copy(m, d), np.clip(a0 + rng.uniform(0, 0.2, controls.n), 0, 1))
+    s = lin._scratch
+    assert s.nefmA > 0
+    h = m.opt.timestep
+    for t in range(s.nefmA):
+        k = int(s.efm_aid[t])
+        _, dgl, _ = _gain_and_slopes(m, s, k)
+        assert max(0.0, -s.ctrl[k] * dgl) == pytest.approx(s.efm_ak[t] / h, rel=1e-5, abs=1e-9)
+
+
+def test_peck_tangent_against_centred_differences(jaw):
+    m, controls, sites, d, a_open = jaw
+    rng = np.random.default_rng(0)
+    for a0 in (a_open, np.clip(a_open + rng.uniform(0, 0.2, controls.n), 0, 1)):
+        an = AnalyticLinearizer(m, sites, controls).linearize(_copy(m, d), a0)
+        eps = 1e-5
+        cols = []
+        for j in range(controls.n):
+            e = eps * np.eye(controls.n)[j]
+            lo = a0 - e if a0[j] >= eps else a0
+            cols.append((_real_next(m, d, controls, a0 + e) - _real_next(m, d, controls, lo)) / (a0[j] + eps - lo[j]))
+        Bc = np.column_stack(cols)
+        rel = np.linalg.norm(an.B - Bc) / np.linalg.norm(Bc)
+        col = np.linalg.norm(an.B - Bc, axis=0) / np.linalg.norm(Bc, axis=0)
+        print(f"Peck tangent: relative error {rel:.1e} (worst column {col.max():.1e})")
+        assert rel < 2e-2 and col.max() < 5e-2, (rel, col)
