@@ -38,7 +38,7 @@ from converter.geometry import closest_point_on_triangles
 from converter.mjcf.tetsplit import split_to_tets
 from converter.template.model import Template
 
-CONTACT_TONGUE = 8  # contype/conaffinity bit: tongue flex <-> bone patches (the bite stops use 4)
+CONTACT_TONGUE = 8  # contype/conaffinity bit: tongue flex <-> bone patches (the bite stops use 4 and 16)
 PATCH_GROUP = 3  # hidden render group (as the bite stops)
 PATCH_RGBA = (0.2, 0.5, 0.9, 0.4)
 

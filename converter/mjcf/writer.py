@@ -61,7 +61,8 @@ JAW_TRAVEL_RANGE = (-0.012, 0.0)  # m of world-x condyle travel: forward up to t
 VERTEX_SITE = "{part}_n{node}"
 VERTEX_BODY = "{part}_v{node}"
 NODE_BODY = "{part}_s{node}"
-CONTACT_STOP = 4  # contype/conaffinity bit for the bite stops
+CONTACT_STOP = (4, 16)  # contype/conaffinity bits of the two bite stops (one per side: a plane must not
+# stop the other side's point, which lies 0.6-0.7 mm below it at rest; bit 8 is the tongue's)
 _AXES = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
 ARENA_BASE, ARENA_BODIES, ARENA_PER_BODY = 512 << 20, 5000, 48 << 10  # bytes, bodies, bytes per extra body
 
@@ -151,12 +152,13 @@ def _add_jaw_joints(spec: mujoco.MjSpec, jaw: mujoco.MjsBody, template: Template
     eq = spec.add_equality(name="tmj_guide", type=mujoco.mjtEq.mjEQ_JOINT, name1=names[1], name2=names[0])
     eq.data[:5] = [0.0, -a1, a2, -a3, 0.0]
     eq.solref = [0.005, 1.0]
-    for plane in joint.planes:
-        if not plane.enabled or "BITE" not in plane.name:
-            continue
+    bites = [p for p in joint.planes if p.enabled and "BITE" in p.name]
+    if len(bites) > len(CONTACT_STOP):
+        raise InputError(f"jaw joint: {len(bites)} bite planes, the writer supports {len(CONTACT_STOP)}")
+    for plane, bit in zip(bites, CONTACT_STOP):
         jaw.add_geom(name=f"{plane.name.lower()}_point", type=mujoco.mjtGeom.mjGEOM_SPHERE,
                      size=[BITE_SPHERE_RADIUS, 0, 0], pos=plane.point.tolist(),
-                     contype=CONTACT_STOP, conaffinity=0, mass=0, group=3, rgba=[0.2, 0.8, 0.2, 0.3])
+                     contype=bit, conaffinity=0, mass=0, group=3, rgba=[0.2, 0.8, 0.2, 0.3])
         n = plane.normal / np.linalg.norm(plane.normal)
         z = n
         x = np.cross([0.0, 1.0, 0.0], z)
@@ -164,7 +166,7 @@ def _add_jaw_joints(spec: mujoco.MjSpec, jaw: mujoco.MjsBody, template: Template
         y = np.cross(z, x)
         spec.worldbody.add_geom(name=f"{plane.name.lower()}_plane", type=mujoco.mjtGeom.mjGEOM_PLANE,
                                 size=[0.01, 0.01, 0.001], pos=(plane.origin - BITE_SPHERE_RADIUS * n).tolist(),
-                                quat=_quat(np.column_stack([x, y, z])), contype=0, conaffinity=CONTACT_STOP,
+                                quat=_quat(np.column_stack([x, y, z])), contype=0, conaffinity=bit,
                                 group=3, rgba=[0.2, 0.8, 0.2, 0.3])
     index.joints["jaw"] = names
     index.tmj = {

@@ -146,3 +146,20 @@ def test_rewrite_is_atomic(jht_template, tmp_path):
     assert not any(p.name.startswith(".model.tmp") for p in tmp_path.iterdir())
     meta = json.loads((out / "model.json").read_text())
     assert meta["template"] == "jaw_hyoid" and meta["nu"] == 28
+
+
+def test_bite_stops_touch_only_their_own_side_and_are_open_at_rest(jht_folder, jht_template):
+    """Each bite point meets only its own side's plane; at rest the jaw is open (no contact at all)."""
+    m = load_model(jht_folder)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    assert d.ncon == 0  # the rest state is in equilibrium: nothing pushes the jaw at t = 0
+    jaw = jht_template.rigid["jaw"].pose
+    for plane in (p for p in jht_template.jaw_joint.planes if "BITE" in p.name):
+        n = plane.normal / np.linalg.norm(plane.normal)
+        gap = n @ (jaw[:3, :3] @ plane.point + jaw[:3, 3] - plane.origin)  # template's signed distance
+        own = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{plane.name.lower()}_{k}") for k in ("point", "plane")]
+        assert mujoco.mj_geomDistance(m, d, *own, 0.05, None) == pytest.approx(gap, abs=1e-6)
+        others = [g for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE and g != own[1]]
+        for g in others:  # the other side's plane does not collide with this point
+            assert not (m.geom_contype[own[0]] & m.geom_conaffinity[g])
