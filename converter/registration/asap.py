@@ -42,6 +42,30 @@ def _scatter_matrix(conn: IntArray, n_nodes: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(conn.size), (conn.ravel(), cols)), shape=(n_nodes, conn.size))
 
 
+@dataclass(frozen=True)
+class _Pattern:
+    """Fixed CSR sparsity pattern of a sum of element blocks: ``inverse`` maps each (flattened)
+    element entry to its slot in ``data``, so re-assembly is one ``bincount``."""
+
+    indptr: IntArray
+    indices: IntArray
+    inverse: IntArray
+    shape: tuple[int, int]
+
+    @staticmethod
+    def of_blocks(index: list[IntArray], n: int) -> "_Pattern":
+        """Pattern (n, n) of dense element blocks: ``index[g]`` (E, k) are the rows/columns of each
+        element's k x k block; entries flatten element-major, then row, then column."""
+        keys = [(ix[:, :, None] * n + ix[:, None, :]).ravel() for ix in index]
+        unique, inverse = np.unique(np.concatenate(keys) if keys else np.zeros(0, np.int64), return_inverse=True)
+        indptr = np.searchsorted(unique // n, np.arange(n + 1)).astype(np.int64)
+        return _Pattern(indptr, (unique % n).astype(np.int64), inverse.ravel(), (n, n))
+
+    def matrix(self, values: FloatArray) -> sp.csr_matrix:
+        data = np.bincount(self.inverse, weights=values.ravel(), minlength=len(self.indices))
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape)
+
+
 def cotangent_weights(x: FloatArray, faces: IntArray) -> tuple[IntArray, FloatArray]:
     """Undirected edges (M, 2) and cotangent weights ``w_ij`` (eq. 3.13)."""
     ij = []
@@ -146,6 +170,10 @@ class TriangleAsap:
     def hessian_matrix(self) -> sp.csr_matrix:
         return sp.kron(self.laplacian(), sp.identity(3), format="csr")
 
+    def scalar_hessian(self) -> sp.csr_matrix:
+        """The xyz-averaged part (N, N) of ``H``: here exactly ``L`` (``H = L kron I3``)."""
+        return self.laplacian()
+
     def rhs(self) -> FloatArray:
         """``b`` (N, 3)."""
         f = (self.coef / self.scales[self.tail])[:, None] * np.einsum("dij,dj->di", self.rotations[self.tail], self._rest_edges)
@@ -170,6 +198,8 @@ class _ElementGroup:
     scales: FloatArray
     multipliers: FloatArray
     scatter: sp.csr_matrix
+    block_traces: FloatArray  # (E, k, k): trace of each 3x3 node block of K_e, / 3
+    k_rest: FloatArray  # (E, k, 3): K_e applied to the rest shape
 
 
 @dataclass
@@ -195,12 +225,21 @@ class VolumeAsap:
             xr = xr - xr.mean(axis=1, keepdims=True)
             k, vol = stiffness_matrices(xr, kind, self.poisson)
             total += float(vol.sum())
-            e = len(conn)
+            e, m = conn.shape
+            traces = np.einsum("eaibi->eab", k.reshape(e, m, 3, m, 3)) / 3.0
+            k_rest = np.einsum("eij,ej->ei", k, xr.reshape(e, 3 * m)).reshape(e, m, 3)
             self.groups.append(
-                _ElementGroup(kind, conn, k, xr, np.tile(np.eye(3), (e, 1, 1)), np.ones(e), np.ones(e), _scatter_matrix(conn, len(self.rest_nodes)))
+                _ElementGroup(
+                    kind, conn, k, xr, np.tile(np.eye(3), (e, 1, 1)), np.ones(e), np.ones(e),
+                    _scatter_matrix(conn, len(self.rest_nodes)), traces, k_rest,
+                )
             )
         self.volume = total
         self._norm = 1.0 / max(total, 1e-300)
+        n = len(self.rest_nodes)
+        self._full_pattern = _Pattern.of_blocks([(3 * g.conn[:, :, None] + np.arange(3)).reshape(len(g.conn), -1) for g in self.groups], 3 * n)
+        self._scalar_pattern = _Pattern.of_blocks([g.conn for g in self.groups], n)
+        self._hessian: sp.csr_matrix | None = None
 
     @property
     def n_nodes(self) -> int:
@@ -216,6 +255,7 @@ class VolumeAsap:
         for g in self.groups:
             g.multipliers = np.asarray(m[start : start + len(g.conn)], dtype=float)
             start += len(g.conn)
+        self._hessian = None
 
     @staticmethod
     def _kx(g: _ElementGroup, x: FloatArray) -> FloatArray:
@@ -226,44 +266,50 @@ class VolumeAsap:
         """Incremental rotation (eq. 3.10) and scale (eq. 3.11) of every element for positions ``x``."""
         for g in self.groups:
             xd = x[g.conn]
-            y = self._kx(g, g.rest) @ np.swapaxes(g.rotations, 1, 2)  # rows (R_t K x)_a
+            y = g.k_rest @ np.swapaxes(g.rotations, 1, 2)  # rows (R_t K x)_a
             cov = np.einsum("eai,eaj->eij", y, xd)
             g.rotations = proper_rotation(cov) @ g.rotations
             q = xd @ g.rotations  # rows R^T x'_a
             kq = self._kx(g, q)
             num = np.einsum("eai,eai->e", q, kq)
             den = np.einsum("eai,eai->e", g.rest, kq)
-            ref = np.einsum("eai,eai->e", g.rest, self._kx(g, g.rest))
+            ref = np.einsum("eai,eai->e", g.rest, g.k_rest)
             fallback = np.sqrt(np.maximum(num, 0.0) / np.maximum(ref, 1e-300))
             s = np.where(den > 1e-12 * np.maximum(num, 1e-300), num / np.where(den > 0, den, 1.0), fallback)
             g.scales = np.maximum(s, _MIN_SCALE * np.maximum(fallback, 1e-300))
+        self._hessian = None
 
-    def hessian_apply(self, v: FloatArray) -> FloatArray:
-        out = np.zeros((self.n_nodes, 3))
-        for g in self.groups:
-            kq = self._kx(g, v[g.conn] @ g.rotations) @ np.swapaxes(g.rotations, 1, 2)
-            kq *= (g.multipliers * self._norm / g.scales**2)[:, None, None]
-            out += g.scatter @ kq.reshape(-1, 3)
-        return out
+    def _coefficients(self, g: _ElementGroup) -> FloatArray:
+        return g.multipliers * self._norm / g.scales**2
 
     def hessian_matrix(self) -> sp.csr_matrix:
-        mats = []
-        n3 = 3 * self.n_nodes
-        for g in self.groups:
-            e, k = g.conn.shape
-            k5 = g.stiffness.reshape(e, k, 3, k, 3)
-            khat = np.einsum("eip,eapbq,ejq->eaibj", g.rotations, k5, g.rotations, optimize=True)
-            khat *= (g.multipliers * self._norm / g.scales**2)[:, None, None, None, None]
-            dof = (3 * g.conn[:, :, None] + np.arange(3)).reshape(e, 3 * k)
-            rows = np.broadcast_to(dof[:, :, None], (e, 3 * k, 3 * k))
-            cols = np.broadcast_to(dof[:, None, :], (e, 3 * k, 3 * k))
-            mats.append(sp.coo_matrix((khat.ravel(), (rows.ravel(), cols.ravel())), shape=(n3, n3)))
-        return sum(mats[1:], mats[0]).tocsr() if mats else sp.csr_matrix((n3, n3))
+        """``H`` (3N, 3N): element blocks ``c_e R_e K_e R_e^T``, assembled once per local step (the
+        returned matrix is shared until the next local step: do not modify it)."""
+        if self._hessian is None:
+            blocks = []
+            for g in self.groups:
+                e, k = g.conn.shape
+                rot = g.rotations[:, None]  # (E, 1, 3, 3)
+                left = rot @ g.stiffness.reshape(e, k, 3, 3 * k)  # R_e K_ab, (E, a, i, (b, q))
+                khat = left.reshape(e, 3 * k * k, 3) @ np.swapaxes(g.rotations, 1, 2)  # ... R_e^T
+                blocks.append((khat * self._coefficients(g)[:, None, None]).ravel())
+            self._hessian = self._full_pattern.matrix(np.concatenate(blocks) if blocks else np.zeros(0))
+        return self._hessian
+
+    def hessian_apply(self, v: FloatArray) -> FloatArray:
+        """``H v`` for ``v`` (N, 3)."""
+        return (self.hessian_matrix() @ np.asarray(v).reshape(-1)).reshape(-1, 3)
+
+    def scalar_hessian(self) -> sp.csr_matrix:
+        """The xyz-averaged part (N, N) of ``H``, ``sum_k H[k::3, k::3] / 3``. The trace of a node
+        block of ``R K_e R^T`` is that of ``K_e``, so this depends on scales and multipliers only."""
+        vals = [(g.block_traces * self._coefficients(g)[:, None, None]).ravel() for g in self.groups]
+        return self._scalar_pattern.matrix(np.concatenate(vals) if vals else np.zeros(0))
 
     def rhs(self) -> FloatArray:
         out = np.zeros((self.n_nodes, 3))
         for g in self.groups:
-            f = self._kx(g, g.rest) @ np.swapaxes(g.rotations, 1, 2)
+            f = g.k_rest @ np.swapaxes(g.rotations, 1, 2)
             f *= (g.multipliers * self._norm / g.scales)[:, None, None]
             out += g.scatter @ f.reshape(-1, 3)
         return out

@@ -25,6 +25,7 @@ halved, divided by ``length_scale^2``; landmarks count ``Landmarks.weight`` forw
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -84,15 +85,28 @@ class Pairs:
         w3 = self.expanded_matrix()
         return (w3.T @ self._blocks() @ w3).tocsr()
 
+    def scalar_hessian(self) -> sp.csr_matrix:
+        """The xyz-averaged part (N, N) of ``H``, ``sum_k H[k::3, k::3] / 3``."""
+        d = self.weights * np.trace(self.precision, axis1=1, axis2=2) / 3.0
+        return (self.matrix.T @ sp.diags(d) @ self.matrix).tocsr()
+
     def rhs(self) -> FloatArray:
         """b (N, 3)."""
         f = np.einsum("c,cij,cj->ci", self.weights, self.precision, self.targets)
         return np.asarray(self.matrix.T @ f)
 
+    @cached_property
+    def _weighted_precision(self) -> FloatArray:
+        return self.precision * self.weights[:, None, None]
+
+    @cached_property
+    def _matrix_t(self) -> sp.csr_matrix:
+        return sp.csr_matrix(self.matrix.T)
+
     def hessian_apply(self, v: FloatArray) -> FloatArray:
         """``H v`` for v (N, 3)."""
         r = self.matrix @ v
-        return np.asarray(self.matrix.T @ np.einsum("c,cij,cj->ci", self.weights, self.precision, r))
+        return np.asarray(self._matrix_t @ (self._weighted_precision @ r[:, :, None])[:, :, 0])
 
     def compose(self, basis: sp.csr_matrix) -> "Pairs":
         """The same pairs with source points ``matrix @ basis @ p`` (e.g. through an FFD)."""
@@ -147,9 +161,14 @@ def reverse_pairs(
     sample_normals: FloatArray,
     cfg: CorrespondenceConfig,
     length_scale: float,
+    source: TriangleMeshIndex | None = None,
 ) -> Pairs:
-    """Target sample points (S, 3) with normals projected on the current source surface."""
-    src = TriangleMeshIndex(x, faces, k=2)
+    """Target sample points (S, 3) with normals projected on the current source surface.
+
+    ``source``: an index of the source surface (any vertex positions, ``k`` 2) whose topology is
+    reused (:meth:`TriangleMeshIndex.moved`); default: built from ``x`` and ``faces``.
+    """
+    src = TriangleMeshIndex(x, faces, k=2) if source is None else source.moved(x)
     cp = src.query(samples)
     cos = np.einsum("ci,ci->c", cp.normal, sample_normals)
     keep = _keep(cp.distance, cos, cp.on_boundary, cfg, length_scale)

@@ -166,7 +166,8 @@ def stiffness_matrices(x: FloatArray, kind: str, poisson: float = 0.3) -> tuple[
     b[:, :, 5, 0::3] = gz
     b[:, :, 5, 2::3] = gx
     wdet = det * rule.weights[None, :]
-    k = np.einsum("eqsi,st,eqtj,eq->eij", b, d, b, wdet, optimize=True)
+    db = ((d @ b) * wdet[:, :, None, None]).reshape(e_count, q_count * 6, 3 * n)
+    k = np.swapaxes(b.reshape(e_count, q_count * 6, 3 * n), 1, 2) @ db  # sum_q B_q^T D B_q w_q det_q
     return k, wdet.sum(axis=1)
 
 

@@ -6,13 +6,15 @@ The surface of a reference component is registered to its target by minimising
 
 with bidirectional closest-point pairs recomputed every iteration (:mod:`correspondence`) and the
 triangle ASAP energy (:class:`asap.TriangleAsap`). Each iteration: pairs, ASAP local step, one
-sparse global solve. Schedule: ``w_ASAP`` starts at 1.0; whenever the relative change of E_corr
-between consecutive iterations is below 0.1 it is reduced by 0.01; the step ends when it would drop
-below 0.02 (or after ``max_iterations``).
+sparse global solve (to a relative residual of 1e-10 by conjugate gradients preconditioned with the
+factorisation of a recent iteration's matrix, :class:`SpdSequenceSolver`). Schedule: ``w_ASAP``
+starts at 1.0; whenever the relative change of E_corr between consecutive iterations is below 0.1
+it is reduced by 0.01; the step ends when it would drop below 0.02 (or after ``max_iterations``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,12 +65,90 @@ class EstablishmentResult:
     timings: Timings
 
 
+def _factorise_spd(a: sp.csc_matrix) -> Callable[[FloatArray], FloatArray]:
+    shift = 1e-12 * float(np.abs(a.diagonal()).mean() or 1.0)
+    lu = splu(a + shift * sp.identity(a.shape[0], format="csc"), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    return lu.solve
+
+
 def solve_spd(a: sp.spmatrix, b: FloatArray) -> FloatArray:
     """Solve ``a x = b`` for a sparse SPD ``a`` (SuperLU; a tiny diagonal shift guards singularity)."""
-    a = sp.csc_matrix(a)
-    shift = 1e-12 * float(np.abs(a.diagonal()).mean() or 1.0)
-    lu = splu(a + shift * sp.identity(a.shape[0], format="csc"))
-    return lu.solve(b)
+    return _factorise_spd(sp.csc_matrix(a))(b)
+
+
+class SpdSequenceSolver:
+    """Solves a sequence of slowly changing sparse SPD systems (one per establishment iteration).
+
+    Each system is solved by conjugate gradients preconditioned with the factorisation of an
+    earlier matrix of the sequence, to a relative residual ``rtol``; when that takes more than
+    ``max_iterations`` steps the current matrix is assembled and factorised (and solved directly)
+    instead. With the factorisation at most a few iterations old this takes 4-6 steps of
+    matrix-free products and triangular solves, instead of an assembly and a factorisation.
+    """
+
+    def __init__(self, rtol: float = 1e-10, max_iterations: int = 8) -> None:
+        self.rtol = rtol
+        self.max_iterations = max_iterations
+        self.factorisations = 0
+        self._solve: Callable[[FloatArray], FloatArray] | None = None
+
+    def solve(
+        self, apply_a: Callable[[FloatArray], FloatArray], matrix: Callable[[], sp.spmatrix], b: FloatArray, x0: FloatArray
+    ) -> FloatArray:
+        """``x`` with ``A x = b``: ``apply_a`` is the product with A (flat vectors), ``matrix()`` A itself."""
+        if self._solve is not None:
+            x = _pcg_to_tolerance(apply_a, b, x0, self._solve, self.rtol, self.max_iterations)
+            if x is not None:
+                return x
+        self._solve = _factorise_spd(sp.csc_matrix(matrix()))
+        self.factorisations += 1
+        return self._solve(b)
+
+
+def _pcg_to_tolerance(
+    apply_a: Callable[[FloatArray], FloatArray],
+    b: FloatArray,
+    x0: FloatArray,
+    precond: Callable[[FloatArray], FloatArray],
+    rtol: float,
+    max_iterations: int,
+) -> FloatArray | None:
+    """PCG for ``A x = b`` from ``x0``; the solution once ``|r| <= rtol |b|``, None if not reached."""
+    x = x0.copy()
+    r = b - apply_a(x)
+    tol2 = (rtol * rtol) * float(np.einsum("i,i->", b, b))
+    z = precond(r)
+    d = z.copy()
+    rz = float(np.einsum("i,i->", r, z))
+    for _ in range(max_iterations + 1):
+        if float(np.einsum("i,i->", r, r)) <= tol2:
+            return x
+        ad = apply_a(d)
+        dad = float(np.einsum("i,i->", d, ad))
+        if dad <= 0 or rz <= 0:
+            return None
+        alpha = rz / dad
+        x += alpha * d
+        r -= alpha * ad
+        z = precond(r)
+        rz_new = float(np.einsum("i,i->", r, z))
+        d = z + (rz_new / rz) * d
+        rz = rz_new
+    return None
+
+
+def _system(pairs: Pairs, asap: TriangleAsap, w: float) -> tuple[Callable[[FloatArray], FloatArray], Callable[[], sp.spmatrix]]:
+    """The Hessian of ``E_corr + w E_ASAP``: a matrix-free product (flat vectors) and the matrix."""
+    lap = asap.laplacian()
+
+    def apply(v: FloatArray) -> FloatArray:
+        vm = v.reshape(-1, 3)
+        return (pairs.hessian_apply(vm) + w * (lap @ vm)).ravel()
+
+    def matrix() -> sp.spmatrix:
+        return pairs.hessian() + w * sp.kron(lap, sp.identity(3), format="csr")
+
+    return apply, matrix
 
 
 def establish(
@@ -92,6 +172,8 @@ def establish(
         tindex = TriangleMeshIndex(target.vertices, target.faces)
         samples, sample_normals = sample_target(tindex, ccfg.reverse_samples, ccfg.seed)
         asap = TriangleAsap(vertices, faces)
+        source = TriangleMeshIndex(vertices, faces, k=2)
+        solver = SpdSequenceSolver()
     x = np.array(vertices, dtype=float)
     n = len(x)
     w = cfg.w_start
@@ -100,7 +182,7 @@ def establish(
     total = int(round((cfg.w_start - cfg.w_min) / cfg.w_step)) + 1
     for it in range(cfg.max_iterations):
         with timings.measure("establish.correspondences", -1, name):
-            parts = [forward_pairs(x, faces, tindex, ccfg, length_scale), reverse_pairs(x, faces, samples, sample_normals, ccfg, length_scale)]
+            parts = [forward_pairs(x, faces, tindex, ccfg, length_scale), reverse_pairs(x, faces, samples, sample_normals, ccfg, length_scale, source)]
             if landmarks is not None and len(landmarks.indices):
                 per = float(parts[0].weights[0]) if parts[0].count else 1.0 / length_scale**2
                 parts.append(landmark_pairs(landmarks, n, per))
@@ -116,8 +198,8 @@ def establish(
                 break
         prev = e_corr
         with timings.measure("establish.global", -1, name):
-            a = pairs.hessian() + w * asap.hessian_matrix()
             b = pairs.rhs() + w * asap.rhs()
-            x = solve_spd(a, b.ravel()).reshape(n, 3)
+            apply, matrix = _system(pairs, asap, w)
+            x = solver.solve(apply, matrix, b.ravel(), x.ravel()).reshape(n, 3)
         progress(f"establish {name}", min(int(round((cfg.w_start - w) / cfg.w_step)) + 1, total), total)
     return EstablishmentResult(x, history, timings)

@@ -18,7 +18,7 @@ from converter.registration.baselines.mmrep import mmrep
 from converter.registration.baselines.peers import cpd, cpd_available, nricp
 from converter.registration.elements import FloatArray, IntArray, boundary_faces
 from converter.registration.meshes import Component, TriangleSurface
-from converter.registration.metrics import element_etas, surface_distance, triangle_flips, volume_quality
+from converter.registration.metrics import element_etas, eta_stats, surface_distance, triangle_flips, volume_quality
 from converter.registration.correspondence import CorrespondenceConfig
 from converter.registration.establishment import EstablishmentConfig
 from converter.registration.pipeline import Established, establish_pairs
@@ -70,7 +70,7 @@ class _SyntheticMonitor:
         d = np.concatenate([self.target.query(pos[c.name]).distance for c in rc]) * 1e3
         eta = np.concatenate([element_etas(pos[c.name], c.triangles, c.cells) for c in sc])
         rc_eta = np.concatenate([element_etas(pos[c.name], c.triangles, c.cells) for c in rc])
-        inverted = sum(volume_quality(pos[c.name], c.cells).inverted or 0 for c in sc if c.cells)
+        inverted = sum(eta_stats(pos[c.name], c.cells).inverted for c in sc if c.cells)
         return {
             "err_mean_mm": float(d.mean()),
             "err_max_mm": float(d.max()),
@@ -157,13 +157,18 @@ REAL_SPFFD = FfdConfig(
     max_levels=5,
     max_iterations=80,
     repeat_finest=True,
-    preconditioner="scalar",
-    pcg_iterations=10,
+    min_level_iterations=2,
+    preconditioner="jacobi",
+    jacobi_iterations=8,
     quality=QualityControlConfig(weight=3.0),
 )
 """SPFFD of the real cases: 5 refinement levels (finest spacing ~2.6 mm on the tongue, about half
 the typical element edge, needed for the quality control to act on single elements), then
-composite re-fits of the finest lattice (each bounded, hence injective); quality weight 3."""
+composite re-fits of the finest lattice (each bounded, hence injective); quality weight 3.
+A level may end after 2 iterations (once the energy stalls): on the finest lattice most control
+points soon sit at the displacement bound, and a re-fit frees them. Each global step is 8
+Jacobi-preconditioned CG steps (no factorisation per level): over perturbed runs of the tongue
+case this stops after 36-50 iterations, as many as with 20 steps or a factorised preconditioner."""
 
 REAL_ESTABLISH = EstablishmentConfig(correspondence=CorrespondenceConfig(reverse_samples=1000))
 """Step 1 of the real cases: 1000 reverse samples (the template tongue surface has 370 vertices)."""
@@ -261,8 +266,8 @@ def run_case(
         x = pos[comp.name]
         out = {"d_mean_mm": float(tindex.query(x[used]).distance.mean() * 1e3)}
         if comp.cells:
-            q = volume_quality(x, comp.cells)
-            out.update(eta_min=q.eta_min, eta_mean=q.eta_mean, inverted=float(q.inverted or 0))
+            q = eta_stats(x, comp.cells)
+            out.update(eta_min=q.eta_min, eta_mean=q.eta_mean, inverted=float(q.inverted))
         return out
 
     def stop(r: dict[str, float]) -> bool:

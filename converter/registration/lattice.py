@@ -166,13 +166,42 @@ class Lattice:
         s = np.clip(s, 1e-9, 1 - 1e-9)
         if cells is None:
             cells = np.arange(int(np.prod(self.cells)))
-        cgrid = np.stack(np.unravel_index(np.asarray(cells, dtype=np.int64), tuple(int(c) for c in self.cells)), axis=1)
-        sgrid = np.stack([g.ravel() for g in np.meshgrid(s, s, s, indexing="ij")], axis=1)
-        u = (cgrid[:, None, :] + sgrid[None, :, :]).reshape(-1, 3)
-        x = self.from_lattice(u)
-        cols = [self.basis(x, derivative=k) @ control / self.spacing[k] for k in range(3)]
-        jac = np.stack(cols, axis=-1) @ self.axes.T  # world deformation gradient
-        return np.linalg.det(jac).reshape(len(cgrid), -1)
+        cells = np.asarray(cells, dtype=np.int64)
+        # the sample offsets are the same in every cell, so are the 1D basis weights (S, degree + 1);
+        # the tensor-product sums are done one axis at a time, cells last (contiguous)
+        val, der = _basis_1d(s, self.degree)
+        m = self.degree + 1
+        pts = np.asarray(control, dtype=float)[self.cell_controls(cells)].reshape(len(cells), m, m, m, 3)
+        pts = np.ascontiguousarray(np.moveaxis(pts, 0, -1))  # (m, m, m, 3 xyz, C)
+        v0, d0 = _contract(pts, val, 0), _contract(pts, der, 0)
+        v0v1 = _contract(v0, val, 1)
+        # d x / d (local axis k) at every sample, (S, S, S, 3 xyz, C)
+        a = _contract(_contract(d0, val, 1), val, 2) / self.spacing[0]
+        b = _contract(_contract(v0, der, 1), val, 2) / self.spacing[1]
+        c = _contract(v0v1, der, 2) / self.spacing[2]
+        det = (
+            a[:, :, :, 0] * (b[:, :, :, 1] * c[:, :, :, 2] - b[:, :, :, 2] * c[:, :, :, 1])
+            - a[:, :, :, 1] * (b[:, :, :, 0] * c[:, :, :, 2] - b[:, :, :, 2] * c[:, :, :, 0])
+            + a[:, :, :, 2] * (b[:, :, :, 0] * c[:, :, :, 1] - b[:, :, :, 1] * c[:, :, :, 0])
+        )  # (S, S, S, C)
+        # world deformation gradient F = [a b c] @ axes^T, so det F = det[a b c] det(axes)
+        return det.reshape(-1, len(cells)).T * float(np.linalg.det(self.axes))
+
+
+def _contract(t: FloatArray, w: FloatArray, axis: int) -> FloatArray:
+    """Replace ``axis`` of ``t`` (length m) by S values ``sum_i w[s, i] t[..., i, ...]`` (w (S, m))."""
+    shape = (1,) * axis + (-1,) + (1,) * (t.ndim - axis - 1)
+    index: list[slice] = [slice(None)] * t.ndim
+    out: FloatArray | None = None
+    for i in range(w.shape[1]):
+        index[axis] = slice(i, i + 1)
+        term = w[:, i].reshape(shape) * t[tuple(index)]
+        if out is None:
+            out = term
+        else:
+            out += term
+    assert out is not None
+    return out
 
 
 def fit_lattice(points: FloatArray, spacing: float, degree: int = 1, margin: float = 0.05, axes: FloatArray | None = None) -> Lattice:

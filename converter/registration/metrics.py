@@ -13,7 +13,7 @@ import numpy as np
 from converter.registration.elements import FloatArray, IntArray
 from converter.registration.proximity import TriangleMeshIndex
 
-from converter.quality import mesh_quality
+from converter.quality import ELEMENT_TYPES, mean_ratio, mesh_quality
 
 
 def triangle_mean_ratio(vertices: FloatArray, faces: IntArray) -> FloatArray:
@@ -57,10 +57,34 @@ def volume_quality(nodes: FloatArray, cells: dict[str, IntArray]) -> QualitySumm
     return QualitySummary(float(rep.eta_mean), float(rep.eta_min), int(rep.n_eta_lt_0_1), float(rep.jr_min), int(rep.n_inverted))
 
 
+def volume_etas(nodes: FloatArray, cells: dict[str, IntArray]) -> FloatArray:
+    """Per-element mean ratios of a volumetric mesh: ``mesh_quality(nodes, cells).eta`` without
+    the report's other metrics (cheap enough to monitor every iteration)."""
+    parts = [mean_ratio(nodes, cells[k], k) for k in ELEMENT_TYPES if k in cells]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+@dataclass(frozen=True)
+class EtaStats:
+    """Mean and minimum mean ratio of a volumetric mesh and its number of degenerate or inverted
+    elements (eta 0; the same count as ``mesh_quality``'s ``n_inverted``)."""
+
+    eta_mean: float
+    eta_min: float
+    inverted: int
+
+
+def eta_stats(nodes: FloatArray, cells: dict[str, IntArray]) -> EtaStats:
+    eta = volume_etas(nodes, cells)
+    if not len(eta):
+        return EtaStats(float("nan"), float("nan"), 0)
+    return EtaStats(float(eta.mean()), float(eta.min()), int(np.sum(eta <= 0.0)))
+
+
 def element_etas(nodes: FloatArray, triangles: IntArray | None, cells: dict[str, IntArray] | None) -> FloatArray:
     """Per-element mean ratios of a surface or volumetric component."""
     if cells is not None:
-        return np.asarray(mesh_quality(nodes, cells).eta, dtype=float)
+        return volume_etas(nodes, cells)
     assert triangles is not None
     return triangle_mean_ratio(nodes, triangles)
 

@@ -43,18 +43,22 @@ def face_normals(vertices: FloatArray, faces: IntArray, unit: bool = True) -> Fl
 def vertex_normals(vertices: FloatArray, faces: IntArray) -> FloatArray:
     """Area-weighted unit vertex normals (V, 3)."""
     fn = face_normals(vertices, faces, unit=False)
-    vn = np.zeros_like(vertices)
-    for k in range(3):
-        np.add.at(vn, faces[:, k], fn)
+    idx = np.asarray(faces).ravel()
+    w = np.repeat(fn, 3, axis=0)
+    n = len(vertices)
+    vn = np.stack([np.bincount(idx, weights=w[:, k], minlength=n) for k in range(3)], axis=1)
     return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
 
 
 def boundary_vertices(n_vertices: int, faces: IntArray) -> NDArrayBool:
     """Mask (V,) of vertices on an open boundary edge (an edge used by one face only)."""
+    faces = np.asarray(faces, dtype=np.int64)
     edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    keys, counts = np.unique(edges[:, 0] * max(n_vertices, 1) + edges[:, 1], return_counts=True)
+    single = keys[counts == 1]
     mask = np.zeros(n_vertices, dtype=bool)
-    mask[uniq[counts == 1].ravel()] = True
+    mask[single // max(n_vertices, 1)] = True
+    mask[single % max(n_vertices, 1)] = True
     return mask
 
 
@@ -64,16 +68,11 @@ def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
 
 @dataclass(frozen=True)
 class _FaceData:
-    """Per-face constants of the closest-point projection (computed once per mesh state)."""
+    """Per-face constants of the closest-point projection (computed once per mesh state): one row
+    per face, ``[a (3), ab (3), ac (3), |ab|^2, ab.ac, |ac|^2, 1/(|ab|^2|ac|^2 - (ab.ac)^2)]``, so
+    a query gathers one contiguous row per candidate."""
 
-    a: FloatArray
-    ab: FloatArray
-    ac: FloatArray
-    d00: FloatArray
-    d01: FloatArray
-    d11: FloatArray
-    inv_den: FloatArray
-    inv_len2: FloatArray  # (F, 3) 1/|edge|^2 of edges ab, bc, ca
+    table: FloatArray  # (F, 13)
 
     @staticmethod
     def of(vertices: FloatArray, faces: IntArray) -> "_FaceData":
@@ -81,61 +80,74 @@ class _FaceData:
         ab, ac = b - a, c - a
         d00, d01, d11 = _dot(ab, ab), _dot(ab, ac), _dot(ac, ac)
         inv_den = 1.0 / np.maximum(d00 * d11 - d01 * d01, 1e-300)
-        bc = c - b
-        inv_len2 = 1.0 / np.maximum(np.stack([d00, _dot(bc, bc), d11], axis=1), 1e-300)
-        return _FaceData(a, ab, ac, d00, d01, d11, inv_den, inv_len2)
+        return _FaceData(np.concatenate([a, ab, ac, np.stack([d00, d01, d11, inv_den], axis=1)], axis=1))
 
 
-def _project_triangles(p: FloatArray, fd: _FaceData, face: IntArray) -> tuple[FloatArray, FloatArray]:
-    """Closest points on triangles ``face`` (...) to points p (..., 3); returns (point, barycentric)."""
-    a, ab, ac = fd.a[face], fd.ab[face], fd.ac[face]
-    ap = p - a
-    d20, d21 = _dot(ap, ab), _dot(ap, ac)
-    d00, d01, d11, inv = fd.d00[face], fd.d01[face], fd.d11[face], fd.inv_den[face]
-    v = (d11 * d20 - d01 * d21) * inv
-    w = (d00 * d21 - d01 * d20) * inv
-    u = 1.0 - v - w
-    inside = (u >= 0) & (v >= 0) & (w >= 0)
-    best_pt = a + v[..., None] * ab + w[..., None] * ac
-    diff = best_pt - p
-    best_d = np.where(inside, _dot(diff, diff), np.inf)
-    best_b = np.stack([u, v, w], axis=-1)
-    if not inside.all():
-        # edges ab, bc, ca in the local frame of vertex a: points a + s ab + t ac
-        inv_len2 = fd.inv_len2[face]
-        ends = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))
-        for k, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):
-            (si, ti), (sj, tj) = ends[i], ends[j]
-            e = (sj - si) * ab + (tj - ti) * ac
-            e0 = si * ab + ti * ac
-            t = np.clip(_dot(ap - e0, e) * inv_len2[..., k], 0.0, 1.0)
-            q = a + e0 + t[..., None] * e
-            dq_vec = q - p
-            dq = _dot(dq_vec, dq_vec)
-            better = dq < best_d
-            if not better.any():
-                continue
-            bb = np.zeros(best_b.shape)
-            bb[..., i] = 1 - t
-            bb[..., j] = t
-            best_pt = np.where(better[..., None], q, best_pt)
-            best_b = np.where(better[..., None], bb, best_b)
-            best_d = np.where(better, dq, best_d)
-    return best_pt, best_b
+def _triangle_params(p: FloatArray, fd: _FaceData, face: IntArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Closest points on triangles ``face`` (P,) to points ``p`` (P, 3) as ``a + s ab + t ac``.
+
+    Returns ``(s, t, d2)``, ``d2`` the squared distance. The projection on the plane where it
+    falls inside the triangle, otherwise the closest of the projections on the edges ab, bc, ca
+    (the first on ties). Everything follows from the dot products of ``ap``, ``ab`` and ``ac``.
+    """
+    row = fd.table[face]
+    ap = p - row[:, 0:3]
+    ab, ac = row[:, 3:6], row[:, 6:9]
+    d20, d21, dpp = _dot(ap, ab), _dot(ap, ac), _dot(ap, ap)
+    d00, d01, d11, inv = row[:, 9], row[:, 10], row[:, 11], row[:, 12]
+    s = (d11 * d20 - d01 * d21) * inv
+    t = (d00 * d21 - d01 * d20) * inv
+    inside = (s >= 0) & (t >= 0) & (s + t <= 1)
+    # edge ab: a + e ab; edge bc: b + e (c - b); edge ca: c + e (a - c)
+    e_ab = np.clip(d20 / np.maximum(d00, 1e-300), 0.0, 1.0)
+    bp_e = d21 - d20 - d01 + d00
+    len_bc = np.maximum(d11 - 2.0 * d01 + d00, 1e-300)
+    e_bc = np.clip(bp_e / len_bc, 0.0, 1.0)
+    cp_e = d11 - d21  # (p - c) . (a - c)
+    e_ca = np.clip(cp_e / np.maximum(d11, 1e-300), 0.0, 1.0)
+    dist = np.stack(
+        [
+            dpp - 2.0 * e_ab * d20 + e_ab * e_ab * d00,
+            (dpp - 2.0 * d20 + d00) - 2.0 * e_bc * bp_e + e_bc * e_bc * len_bc,
+            (dpp - 2.0 * d21 + d11) - 2.0 * e_ca * cp_e + e_ca * e_ca * d11,
+        ]
+    )
+    k = np.argmin(dist, axis=0)
+    es = np.where(k == 0, e_ab, np.where(k == 1, 1.0 - e_bc, 0.0))
+    et = np.where(k == 0, 0.0, np.where(k == 1, e_bc, 1.0 - e_ca))
+    d_edge = np.take_along_axis(dist, k[None], axis=0)[0]
+    s = np.where(inside, s, es)  # (degenerate triangles are never "inside": s, t may overflow there)
+    t = np.where(inside, t, et)
+    d_plane = dpp - 2.0 * (s * d20 + t * d21) + s * s * d00 + 2.0 * s * t * d01 + t * t * d11
+    return s, t, np.maximum(np.where(inside, d_plane, d_edge), 0.0)
 
 
 class TriangleMeshIndex:
     """Closest-point index of one triangle mesh (``vertices`` (V, 3) m, ``faces`` (F, 3))."""
 
     def __init__(self, vertices: FloatArray, faces: IntArray, k: int = 3) -> None:
-        self.vertices = np.asarray(vertices, dtype=float)
         self.faces = np.asarray(faces, dtype=np.int64)
+        n = len(vertices)
+        self.boundary = boundary_vertices(n, self.faces)
+        self.vertex_faces = _vertex_face_table(n, self.faces)
+        self._place(vertices, k)
+
+    def _place(self, vertices: FloatArray, k: int) -> None:
+        self.vertices = np.asarray(vertices, dtype=float)
         self.k = min(k, len(self.vertices))
         self.tree = cKDTree(self.vertices)
         self.normals = vertex_normals(self.vertices, self.faces)
-        self.boundary = boundary_vertices(len(self.vertices), self.faces)
-        self.vertex_faces = _vertex_face_table(len(self.vertices), self.faces)
         self._faces = _FaceData.of(self.vertices, self.faces)
+
+    def moved(self, vertices: FloatArray) -> "TriangleMeshIndex":
+        """The index of the same mesh with its vertices at ``vertices`` (V, 3): the topology
+        (boundary, vertex-face table) is shared, only the geometry is rebuilt."""
+        if len(vertices) != len(self.vertices):
+            raise ValueError(f"moved: expected {len(self.vertices)} vertices, got {len(vertices)}")
+        out = object.__new__(TriangleMeshIndex)
+        out.faces, out.boundary, out.vertex_faces = self.faces, self.boundary, self.vertex_faces
+        out._place(vertices, self.k)
+        return out
 
     def query(self, points: FloatArray, chunk: int = 4096) -> ClosestPoints:
         """Closest points on the mesh to ``points`` (Q, 3), processed ``chunk`` points at a time."""
@@ -146,20 +158,21 @@ class TriangleMeshIndex:
         return self._query(points)
 
     def _query(self, points: FloatArray) -> ClosestPoints:
+        q = len(points)
+        if q == 0:
+            z = np.zeros((0, 3))
+            return ClosestPoints(z, np.zeros(0, np.int64), z, np.zeros(0), z, np.zeros(0, dtype=bool))
         _, nearest = self.tree.query(points, k=self.k)
-        nearest = nearest.reshape(len(points), -1)
-        cand = self.vertex_faces[nearest].reshape(len(points), -1)  # (Q, k*valence), -1 padded
-        valid = cand >= 0
-        safe = np.where(valid, cand, 0)
-        p = points[:, None, :]
-        pt, bary = _project_triangles(p, self._faces, safe)
-        diff = pt - p
-        d2 = np.where(valid, _dot(diff, diff), np.inf)
-        best = np.argmin(d2, axis=1)
-        rows = np.arange(len(points))
-        face = safe[rows, best]
-        b = bary[rows, best]
-        point = pt[rows, best]
+        cand = self.vertex_faces[nearest.reshape(q, -1)].reshape(q, -1)  # (Q, k*valence), -1 padded
+        qi, face = _unique_candidates(cand)
+        s, t, d2 = _triangle_params(points[qi], self._faces, face)
+        best = _first_minimum(qi, d2, q)
+        face, s, t = face[best], s[best], t[best]
+        row = self._faces.table[face]
+        point = row[:, 0:3] + s[:, None] * row[:, 3:6] + t[:, None] * row[:, 6:9]
+        b = np.stack([1.0 - s - t, s, t], axis=1)
+        diff = point - points
+        d2 = _dot(diff, diff)
         fv = self.faces[face]
         normal = np.einsum("qk,qki->qi", b, self.normals[fv])
         normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
@@ -170,7 +183,29 @@ class TriangleMeshIndex:
         for k in range(3):
             i, j = (k + 1) % 3, (k + 2) % 3
             on_boundary |= on_edge[:, k] & bnd[:, i] & bnd[:, j]
-        return ClosestPoints(point, face, b, np.sqrt(d2[rows, best]), normal, on_boundary)
+        return ClosestPoints(point, face, b, np.sqrt(d2), normal, on_boundary)
+
+
+def _first_minimum(group: IntArray, value: FloatArray, n_groups: int) -> IntArray:
+    """Index of the first smallest ``value`` of each group; ``group`` (P,) sorted, covering 0..n-1."""
+    start = np.searchsorted(group, np.arange(n_groups))
+    low = np.minimum.reduceat(value, start)
+    hit = np.flatnonzero(value <= low[group])
+    return hit[np.searchsorted(group[hit], np.arange(n_groups))]
+
+
+def _unique_candidates(cand: IntArray) -> tuple[IntArray, IntArray]:
+    """Distinct (query, face) pairs of a -1-padded candidate table (Q, M), sorted by query then
+    face; a query without any candidate gets face 0 (meshes with isolated vertices)."""
+    c = np.sort(cand, axis=1)
+    keep = c >= 0
+    keep[:, 1:] &= c[:, 1:] != c[:, :-1]
+    empty = ~keep.any(axis=1)
+    if empty.any():
+        c[empty, -1] = 0
+        keep[empty, -1] = True
+    qi, col = np.nonzero(keep)
+    return qi, c[qi, col]
 
 
 def _vertex_face_table(n_vertices: int, faces: IntArray) -> IntArray:

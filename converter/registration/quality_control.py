@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 
 from converter.quality import mean_ratio
 from converter.registration.elements import ELEMENT_ORDER, IDEAL_ELEMENTS, FloatArray, IntArray
@@ -80,6 +81,7 @@ class QualityControl:
     _kinds: list[tuple[str, IntArray]] = field(default_factory=list, init=False)
     eta: FloatArray = field(default_factory=lambda: np.zeros(0), init=False)
     factor: FloatArray = field(default_factory=lambda: np.zeros(0), init=False)
+    _diag: FloatArray = field(default_factory=lambda: np.zeros(0), init=False)
 
     def __post_init__(self) -> None:
         kinds = ("tri",) + ELEMENT_ORDER
@@ -114,16 +116,17 @@ class QualityControl:
             self._coef.append(coef[start : start + len(conn)])
             self._ideal.append(xi)
             start += len(conn)
+        d = np.zeros(self.n_nodes)
+        for (kind, conn), c in zip(self._kinds, self._coef):
+            d += np.bincount(conn.ravel(), weights=np.repeat(c, conn.shape[1]), minlength=self.n_nodes)
+        self._diag = d
 
     def energy(self, x: FloatArray) -> float:
         return float(sum(np.sum(c[:, None] * np.sum((x[conn] - xi) ** 2, axis=2)) for (k, conn), c, xi in zip(self._kinds, self._coef, self._ideal)))
 
     def diagonal(self) -> FloatArray:
-        """Per-node coefficient (N,): ``H = diag(d) kron I3``."""
-        d = np.zeros(self.n_nodes)
-        for (kind, conn), c in zip(self._kinds, self._coef):
-            d += np.bincount(conn.ravel(), weights=np.repeat(c, conn.shape[1]), minlength=self.n_nodes)
-        return d
+        """Per-node coefficient (N,): ``H = diag(d) kron I3`` (zero before the first local step)."""
+        return self._diag if len(self._diag) == self.n_nodes else np.zeros(self.n_nodes)
 
     def rhs(self) -> FloatArray:
         """b (N, 3) with ``E = x^T H x - 2 b^T x + const``."""
@@ -134,3 +137,7 @@ class QualityControl:
 
     def hessian_apply(self, v: FloatArray) -> FloatArray:
         return self.diagonal()[:, None] * v
+
+    def scalar_hessian(self) -> sp.csr_matrix:
+        """The xyz-averaged part (N, N) of ``H`` (``H`` is already ``diag(d) kron I3``)."""
+        return sp.diags(self.diagonal(), format="csr")

@@ -14,9 +14,11 @@ All source components are embedded in one B-spline lattice (:mod:`lattice`) whos
 * ``E_quality`` - optional element-quality control of volumetric components (§3.2.4).
 
 Optimisation: local/global alternation. Each iteration updates the ASAP similarities (and ideal
-elements) at ``x'_M = B_M p``, then decreases the quadratic in ``p`` by preconditioned conjugate
-gradients; the preconditioner is the global Hessian factorised once per level (SuperLU), so an
-iteration costs back-substitutions and sparse products only. Every control point displacement is
+elements) at ``x'_M = B_M p``, assembles each component's node-space Hessian (pairs + shape +
+quality; the shape part on a sparsity pattern fixed at setup), then decreases the quadratic in
+``p`` by preconditioned conjugate gradients with products ``B^T H B v + w S v``; the
+preconditioner is the level's Hessian (or its xyz-averaged part) factorised once per level
+(SuperLU), or its Jacobi diagonal, so an iteration costs sparse products only. Every control point displacement is
 then bounded (ball of :func:`lattice.injective_radius` for the linear lattice; per-component box
 for the cubic baseline) - clamped points are held and the others re-solved once.
 
@@ -60,6 +62,8 @@ metrics recorded in the history (and seen by the stop criterion)."""
 
 StopFn = Callable[[dict[str, float]], bool]
 
+PRECONDITIONERS = ("full", "scalar", "jacobi")
+
 
 @dataclass(frozen=True)
 class FfdConfig:
@@ -77,7 +81,11 @@ class FfdConfig:
     (composite FFD, at most ``max_repeats`` times) - each level's displacement is bounded, so this
     lifts the per-level cap of ~0.29 h without losing injectivity. ``preconditioner``: ``"full"``
     factorises the level's 3n x 3n Hessian, ``"scalar"`` its xyz-averaged n x n part (much cheaper
-    on fine lattices; use more ``pcg_iterations``). Both are factorised once per level.
+    on fine lattices; use more ``pcg_iterations``); both are factorised once per level.
+    ``"jacobi"`` is the diagonal of the xyz-averaged Hessian, refreshed every iteration, with
+    ``jacobi_iterations`` CG steps instead of ``pcg_iterations``: no factorisation at all, and on
+    the fine lattices of the real cases, whose Hessian is close to diagonally dominant, CG
+    converges about as fast per step as with the factorised preconditioners.
     """
 
     degree: int = 1
@@ -98,12 +106,13 @@ class FfdConfig:
     repeat_finest: bool = False
     max_repeats: int = 1000
     preconditioner: str = "full"
+    jacobi_iterations: int = 20
 
     def __post_init__(self) -> None:
         if self.bound not in ("ball", "box"):
             raise InputError(f"bound must be 'ball' or 'box', got {self.bound!r}")
-        if self.preconditioner not in ("full", "scalar"):
-            raise InputError(f"preconditioner must be 'full' or 'scalar', got {self.preconditioner!r}")
+        if self.preconditioner not in PRECONDITIONERS:
+            raise InputError(f"preconditioner must be one of {PRECONDITIONERS}, got {self.preconditioner!r}")
 
 
 def diffeomorphic_config(**overrides: object) -> FfdConfig:
@@ -139,12 +148,51 @@ class FfdResult:
 
 
 @dataclass
-class _Embedded:
+class _NodeTerms:
+    """The node-space terms of one component: its shape and quality models and the Hessian of its
+    fixed-target pairs (3N x 3N and xyz-averaged N x N; constant over the whole transfer)."""
+
     component: Component
-    basis: sp.csr_matrix
-    basis3: sp.csr_matrix
     asap: AsapModel | None
     quality: QualityControl | None
+    pairs_hessian: sp.csr_matrix
+    pairs_scalar: sp.csr_matrix
+
+    @staticmethod
+    def of(component: Component, asap: AsapModel | None, quality: QualityControl | None, pairs: Pairs | None) -> "_NodeTerms":
+        n = len(component.nodes)
+        if pairs is None or not pairs.count:
+            return _NodeTerms(component, asap, quality, sp.csr_matrix((3 * n, 3 * n)), sp.csr_matrix((n, n)))
+        return _NodeTerms(component, asap, quality, pairs.hessian(), pairs.scalar_hessian())
+
+
+@dataclass
+class _Embedded:
+    """One component in the current lattice: ``x = basis @ p`` and its node-space Hessian
+    (``node_hessian``, refreshed by :meth:`_LevelProblem.refresh` after every local step)."""
+
+    terms: _NodeTerms
+    basis: sp.csr_matrix
+    basis_t: sp.csr_matrix
+    node_hessian: sp.csr_matrix | None = None
+
+    @property
+    def component(self) -> Component:
+        return self.terms.component
+
+    @property
+    def asap(self) -> AsapModel | None:
+        return self.terms.asap
+
+    @property
+    def quality(self) -> QualityControl | None:
+        return self.terms.quality
+
+
+def _dot(a: FloatArray, b: FloatArray) -> float:
+    """Inner product of flat vectors without BLAS (a threaded BLAS level-1 call can cost
+    milliseconds on a loaded machine; these vectors are short)."""
+    return float(np.einsum("i,i->", a, b))
 
 
 def pcg(
@@ -157,25 +205,29 @@ def pcg(
     rtol: float = 1e-8,
 ) -> FloatArray:
     """Preconditioned conjugate gradients for SPD ``A x = b`` (flat vectors); DOFs outside ``free`` stay."""
+
+    def masked(v: FloatArray) -> FloatArray:
+        return v if free is None else np.where(free, v, 0.0)
+
     x = x0.copy()
-    mask = np.ones_like(b, dtype=bool) if free is None else free
-    r = np.where(mask, b - apply_a(x), 0.0)
-    bnorm = max(float(np.linalg.norm(np.where(mask, b, 0.0))), 1e-300)
-    z = np.where(mask, precond(r), 0.0)
+    r = masked(b - apply_a(x))
+    bm = masked(b)
+    bnorm = max(np.sqrt(_dot(bm, bm)), 1e-300)
+    z = masked(precond(r))
     d = z.copy()
-    rz = float(r @ z)
+    rz = _dot(r, z)
     for _ in range(iterations):
-        if np.linalg.norm(r) <= rtol * bnorm or rz <= 0:
+        if np.sqrt(_dot(r, r)) <= rtol * bnorm or rz <= 0:
             break
-        ad = np.where(mask, apply_a(d), 0.0)
-        dad = float(d @ ad)
+        ad = masked(apply_a(d))
+        dad = _dot(d, ad)
         if dad <= 0:
             break
         alpha = rz / dad
         x += alpha * d
         r -= alpha * ad
-        z = np.where(mask, precond(r), 0.0)
-        rz_new = float(r @ z)
+        z = masked(precond(r))
+        rz_new = _dot(r, z)
         d = z + (rz_new / rz) * d
         rz = rz_new
     return x
@@ -211,18 +263,26 @@ class _LevelProblem:
                 terms["e_quality"] += em.quality.config.weight * em.quality.energy(x)
         return terms
 
-    def apply(self, v: FloatArray) -> FloatArray:
-        v = v.reshape(-1, 3)
+    def refresh(self) -> None:
+        """Assemble each component's node-space Hessian (pairs + shape + quality) for the current
+        local-step state; :meth:`apply` then costs sparse products only."""
         w = self.cfg.w_reg
-        out = self.pairs.hessian_apply(v) + w * (self.smooth @ v)
         for em in self.embedded:
-            xv = em.basis @ v
-            acc = np.zeros_like(xv)
+            h = em.terms.pairs_hessian
             if em.asap is not None:
-                acc += w * em.component.weight * em.asap.hessian_apply(xv)
+                h = h + (w * em.component.weight) * em.asap.hessian_matrix()
             if em.quality is not None:
-                acc += em.quality.config.weight * em.quality.hessian_apply(xv)
-            out += em.basis.T @ acc
+                h = h + sp.diags(np.repeat(em.quality.config.weight * em.quality.diagonal(), 3))
+            em.node_hessian = sp.csr_matrix(h)
+
+    def apply(self, v: FloatArray) -> FloatArray:
+        """Hessian-vector product (flat 3n) at the state of the last :meth:`refresh`."""
+        v = v.reshape(-1, 3)
+        out = self.cfg.w_reg * (self.smooth @ v)
+        for em in self.embedded:
+            assert em.node_hessian is not None
+            y = em.node_hessian @ (em.basis @ v).ravel()
+            out += em.basis_t @ y.reshape(-1, 3)
         return out.ravel()
 
     def rhs(self) -> FloatArray:
@@ -234,19 +294,41 @@ class _LevelProblem:
                 acc += w * em.component.weight * em.asap.rhs()
             if em.quality is not None:
                 acc += em.quality.config.weight * em.quality.rhs()
-            out += em.basis.T @ acc
+            out += em.basis_t @ acc
         return out.ravel()
 
-    def hessian_matrix(self) -> sp.csc_matrix:
+    def _node_scalar(self, em: _Embedded) -> sp.csr_matrix:
+        """xyz-averaged node-space Hessian (N, N) of one component."""
         w = self.cfg.w_reg
-        w3 = sp.csr_matrix(self.pairs.expanded_matrix())
-        a = w3.T @ self.pairs._blocks() @ w3 + w * sp.kron(self.smooth, sp.identity(3))
+        out = em.terms.pairs_scalar
+        if em.asap is not None:
+            out = out + (w * em.component.weight) * em.asap.scalar_hessian()
+        if em.quality is not None:
+            out = out + em.quality.config.weight * em.quality.scalar_hessian()
+        return sp.csr_matrix(out)
+
+    def scalar_hessian(self) -> sp.csc_matrix:
+        """The xyz-averaged part (n, n) of the Hessian, ``sum_k A[k::3, k::3] / 3``, built directly."""
+        a = self.cfg.w_reg * self.smooth
         for em in self.embedded:
-            if em.asap is not None:
-                a = a + (w * em.component.weight) * (em.basis3.T @ em.asap.hessian_matrix() @ em.basis3)
-            if em.quality is not None:
-                dq = sp.diags(np.repeat(em.quality.diagonal(), 3))
-                a = a + em.quality.config.weight * (em.basis3.T @ dq @ em.basis3)
+            a = a + em.basis_t @ self._node_scalar(em) @ em.basis
+        a = sp.csc_matrix(a)
+        shift = 1e-9 * float(np.abs(a.diagonal()).mean() or 1.0)
+        return a + shift * sp.identity(a.shape[0], format="csc")
+
+    def scalar_diagonal(self) -> FloatArray:
+        """The diagonal (n,) of :meth:`scalar_hessian` without forming it."""
+        d = self.cfg.w_reg * self.smooth.diagonal()
+        for em in self.embedded:
+            d += np.asarray((self._node_scalar(em) @ em.basis).multiply(em.basis).sum(axis=0)).ravel()
+        return d + 1e-9 * float(np.abs(d).mean() or 1.0)
+
+    def hessian_matrix(self) -> sp.csc_matrix:
+        """The full Hessian (3n, 3n) at the state of the last :meth:`refresh`."""
+        a = self.cfg.w_reg * sp.kron(self.smooth, sp.identity(3))
+        for em in self.embedded:
+            b3 = sp.kron(em.basis, sp.identity(3), format="csr")
+            a = a + b3.T @ em.node_hessian @ b3
         a = sp.csc_matrix(a)
         shift = 1e-9 * float(np.abs(a.diagonal()).mean() or 1.0)
         return a + shift * sp.identity(a.shape[0], format="csc")
@@ -287,13 +369,13 @@ def transfer(
     cfg = config or FfdConfig()
     timings = Timings()
     pos = {c.name: np.array(start[c.name] if start and c.name in start else c.nodes, dtype=float) for c in components}
-    shape_models: dict[str, AsapModel | None] = {}
-    quality_models: dict[str, QualityControl | None] = {}
+    node_terms: dict[str, _NodeTerms] = {}
     for c in components:
         with timings.measure("ffd.setup", -1, c.name):
-            shape_models[c.name] = asap_for(c.nodes, c.triangles, c.cells) if cfg.shape else None
+            asap = asap_for(c.nodes, c.triangles, c.cells) if cfg.shape else None
             qcells = c.cells if c.cells is not None else {"tri": c.triangles}
-            quality_models[c.name] = QualityControl(qcells, cfg.quality, n_nodes=len(c.nodes)) if cfg.quality is not None else None
+            quality = QualityControl(qcells, cfg.quality, n_nodes=len(c.nodes)) if cfg.quality is not None else None
+            node_terms[c.name] = _NodeTerms.of(c, asap, quality, pairs.get(c.name))
     history: list[dict[str, float]] = []
     levels: list[LevelInfo] = []
     iteration = 0
@@ -311,26 +393,30 @@ def transfer(
             embedded = []
             for c in components:
                 b = sp.csr_matrix(lattice.basis(pos[c.name])[:, active])
-                embedded.append(_Embedded(c, b, sp.kron(b, sp.identity(3), format="csr"), shape_models[c.name], quality_models[c.name]))
+                embedded.append(_Embedded(node_terms[c.name], b, sp.csr_matrix(b.T)))
             level_pairs = Pairs.concat([pairs[e.component.name].compose(e.basis) for e in embedded if e.component.name in pairs])
             problem = _LevelProblem(embedded, level_pairs, lattice, cells, active, cfg)
             radius = injective_radius(lattice, cfg.bound_ratio)
         p = problem.p0.ravel().copy()
         _local_steps(embedded, p, timings, level)
-        with timings.measure("ffd.factorise", level, "all"):
-            precond = _factorise(problem, cfg.preconditioner)
+        with timings.measure("ffd.precondition", level, "all"):
+            problem.refresh()
+            precond = _Preconditioner(problem, cfg)
         prev_e: float | None = None
         it_level = 0
         while iteration < cfg.max_iterations:
             if it_level > 0:
                 _local_steps(embedded, p, timings, level)
             with timings.measure("ffd.global", level, "all"):
+                if it_level > 0:
+                    problem.refresh()
+                precond.refresh()
                 b = problem.rhs()
-                p = pcg(problem.apply, b, p, precond, cfg.pcg_iterations)
+                p = pcg(problem.apply, b, p, precond, precond.iterations)
                 p, over = _clamp(p, problem, radius, cfg)
                 if over.any():
                     free = np.repeat(~over, 3)
-                    p = pcg(problem.apply, b, p, precond, cfg.pcg_iterations, free=free)
+                    p = pcg(problem.apply, b, p, precond, precond.iterations, free=free)
                     p, _ = _clamp(p, problem, radius, cfg)
             with timings.measure("ffd.energy", level, "all"):
                 terms = problem.energy_terms(p)
@@ -366,16 +452,33 @@ def transfer(
     return FfdResult(pos, history, levels, timings, stopped)
 
 
+class _Preconditioner:
+    """The PCG preconditioner of one level (see :class:`FfdConfig`): a factorisation made once per
+    level, or the Jacobi diagonal refreshed by :meth:`refresh` after every local step."""
+
+    def __init__(self, problem: _LevelProblem, cfg: FfdConfig) -> None:
+        kind = cfg.preconditioner
+        self.kind = kind
+        self.problem = problem
+        self.iterations = cfg.jacobi_iterations if kind == "jacobi" else cfg.pcg_iterations
+        self._solve = None if kind == "jacobi" else _factorise(problem, kind)
+        self._inverse = np.zeros(0)
+
+    def refresh(self) -> None:
+        if self.kind == "jacobi":
+            self._inverse = np.repeat(1.0 / self.problem.scalar_diagonal(), 3)
+
+    def __call__(self, r: FloatArray) -> FloatArray:
+        return self._solve(r) if self._solve is not None else self._inverse * r
+
+
 def _factorise(problem: _LevelProblem, kind: str) -> Callable[[FloatArray], FloatArray]:
     """Preconditioner of one level: the level's Hessian (``"full"``) or its xyz-decoupled scalar
-    part ``sum_k H[k::3, k::3]`` (``"scalar"``, 9x fewer nonzeros), factorised once (SuperLU)."""
-    a = problem.hessian_matrix()
+    part ``sum_k H[k::3, k::3] / 3`` (``"scalar"``, 9x fewer nonzeros), factorised once (SuperLU)."""
     opts = dict(permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     if kind == "full":
-        return splu(a, **opts).solve  # type: ignore[arg-type]
-    a = sp.csr_matrix(a)
-    s = sp.csc_matrix((a[0::3, 0::3] + a[1::3, 1::3] + a[2::3, 2::3]) / 3.0)
-    lu = splu(s, **opts)  # type: ignore[arg-type]
+        return splu(problem.hessian_matrix(), **opts).solve  # type: ignore[arg-type]
+    lu = splu(problem.scalar_hessian(), **opts)  # type: ignore[arg-type]
 
     def solve(r: FloatArray) -> FloatArray:
         return lu.solve(r.reshape(-1, 3)).ravel()

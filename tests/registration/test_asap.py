@@ -54,3 +54,32 @@ def test_quadratic_form_matches_energy(which):
     quad = lambda p: p.ravel() @ (h @ p.ravel()) - 2 * b @ p.ravel()  # noqa: E731
     assert np.isclose(model.energy(z) - model.energy(y), quad(z) - quad(y), rtol=1e-8, atol=1e-14)
     np.testing.assert_allclose(model.hessian_apply(z).ravel(), h @ z.ravel(), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("which", ["tri", "vol"])
+def test_scalar_hessian_is_the_xyz_average_of_the_hessian(which):
+    rng = np.random.default_rng(2)
+    if which == "tri":
+        v, f = box_surface((0.02, 0.03, 0.01), (3, 3, 2))
+        model = TriangleAsap(v, f)
+    else:
+        v, hexes = hex_block((0.02, 0.03, 0.01), (2, 3, 2))
+        model = VolumeAsap(v, {"hex": hexes})
+        model.set_multipliers(rng.uniform(0.2, 1.0, size=model.n_elements))
+    model.local_step(_similar(v) + 1e-3 * rng.normal(size=v.shape))
+    h = model.hessian_matrix().tocsr()
+    average = (h[0::3, 0::3] + h[1::3, 1::3] + h[2::3, 2::3]) / 3.0
+    np.testing.assert_allclose(model.scalar_hessian().toarray(), average.toarray(), rtol=1e-12, atol=1e-12 * abs(h).max())
+
+
+def test_volume_hessian_is_reassembled_after_each_local_step():
+    rng = np.random.default_rng(4)
+    v, hexes = hex_block((0.02, 0.03, 0.01), (2, 2, 2))
+    model = VolumeAsap(v, {"hex": hexes})
+    model.local_step(_similar(v))
+    h1 = model.hessian_matrix().toarray()
+    model.local_step(_similar(v) + 2e-3 * rng.normal(size=v.shape))
+    h2 = model.hessian_matrix().toarray()
+    assert not np.allclose(h1, h2)
+    model.set_multipliers(np.full(model.n_elements, 0.5))
+    np.testing.assert_allclose(model.hessian_matrix().toarray(), 0.5 * h2, rtol=1e-12, atol=1e-14 * abs(h2).max())

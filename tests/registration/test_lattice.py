@@ -47,3 +47,20 @@ def test_thesis_one_third_bound_is_not_sufficient_for_trilinear():
     assert lat.jacobian_dets(ctrl + d, samples=3).min() < 0
     d_safe, _ = clamp_ball(d, injective_radius(lat))
     assert lat.jacobian_dets(ctrl + d_safe, samples=3).min() > 0
+
+
+@pytest.mark.parametrize("degree", [1, 3])
+def test_jacobian_dets_match_the_basis_derivatives(degree):
+    rng = np.random.default_rng(3)
+    lat = fit_lattice(rng.normal(size=(100, 3)) * [0.03, 0.02, 0.015], 0.01, degree)
+    ctrl = lat.control_points + random_bounded_displacements(lat, 0.25, rng)
+    cells = np.array([0, 7, int(np.prod(lat.cells)) - 1])
+    dets = lat.jacobian_dets(ctrl, samples=3, cells=cells)
+    s = np.clip(np.linspace(0.0, 1.0, 3), 1e-9, 1 - 1e-9)
+    grid = np.stack([g.ravel() for g in np.meshgrid(s, s, s, indexing="ij")], axis=1)
+    ijk = np.stack(np.unravel_index(cells, tuple(int(c) for c in lat.cells)), axis=1)
+    x = lat.from_lattice((ijk[:, None, :] + grid[None]).reshape(-1, 3))
+    cols = [lat.basis(x, derivative=k) @ ctrl / lat.spacing[k] for k in range(3)]
+    ref = np.linalg.det(np.stack(cols, axis=-1) @ lat.axes.T).reshape(len(cells), -1)
+    assert dets.shape == (3, 27)
+    np.testing.assert_allclose(dets, ref, rtol=1e-10, atol=1e-12)

@@ -50,3 +50,27 @@ def test_established_targets_lie_on_the_target():
     est = establish_pairs([comp], EstablishmentConfig(w_start=0.1, w_step=0.04))
     d = TriangleMeshIndex(vs, fs).query(est.pairs["box"].targets).distance
     assert d.max() < 1e-12
+
+
+def test_moved_index_matches_a_fresh_one_and_open_boundaries():
+    v, f = sphere_surface(1.0, (0, 0, 0), 2)
+    keep = v[f].mean(axis=1)[:, 2] > -0.3  # an open cap: it has a boundary
+    f = f[keep]
+    rng = np.random.default_rng(5)
+    q = rng.normal(size=(200, 3))
+    base = TriangleMeshIndex(v, f, k=3)
+    w = v * [1.2, 0.9, 1.0] + 0.01 * rng.normal(size=v.shape)
+    a, b = base.moved(w).query(q), TriangleMeshIndex(w, f, k=3).query(q)
+    for field in ("point", "face", "bary", "distance", "normal", "on_boundary"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    edges = {}
+    for tri in f:
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            e = (min(tri[i], tri[j]), max(tri[i], tri[j]))
+            edges[e] = edges.get(e, 0) + 1
+    expected = np.zeros(len(v), dtype=bool)
+    for (i, j), n in edges.items():
+        if n == 1:
+            expected[[i, j]] = True
+    np.testing.assert_array_equal(base.boundary, expected)
+    assert expected.any() and a.on_boundary.any()

@@ -40,3 +40,19 @@ def test_composite_finest_levels_with_scalar_preconditioner_and_quality():
     r0 = np.abs(np.linalg.norm(comps[0].nodes - [0, 0, 0.02], axis=1) - 0.025).mean()
     r1 = np.abs(np.linalg.norm(res.positions["box"] - [0, 0, 0.02], axis=1) - 0.025).mean()
     assert r1 < 0.5 * r0
+
+
+def test_preconditioners_solve_the_same_global_steps():
+    from converter.registration.quality_control import QualityControlConfig
+
+    comps = _scene()
+    est = establish_pairs(comps, EstablishmentConfig(w_start=0.1, w_step=0.04))
+    base = FfdConfig(max_levels=2, max_iterations=5, min_level_iterations=2, quality=QualityControlConfig(weight=0.5))
+    runs = {
+        kind: transfer(comps, est.pairs, FfdConfig(**{**base.__dict__, "preconditioner": kind, "pcg_iterations": 60, "jacobi_iterations": 400}))
+        for kind in ("full", "scalar", "jacobi")
+    }
+    for kind in ("scalar", "jacobi"):
+        for name in ("box", "block"):
+            np.testing.assert_allclose(runs[kind].positions[name], runs["full"].positions[name], atol=1e-7)  # CG to rtol 1e-8
+        assert [h["level"] for h in runs[kind].history] == [h["level"] for h in runs["full"].history]
