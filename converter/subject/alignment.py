@@ -6,7 +6,8 @@
 * :func:`align_subject` finds the similarity ``A`` (subject metres -> template frame) from the
   reference organ (jaw first: the most distinctive; then maxilla, hyoid, tongue, ...): the 24
   axis assignments between principal frames, a no-rotation candidate, each refined by a short
-  symmetric, trimmed, scaled ICP, the best by trimmed distance refined with every organ. Partial
+  symmetric, trimmed, scaled ICP (5 steps for all, 12 more for the best four), the best by trimmed
+  distance refined with every organ. Partial
   organs use only subject-to-template distances (they have no counterpart for the rest of the
   template surface). Symmetric pairs keep the scaled ICP from shrinking; with partial organs only,
   the scale is not estimated (the subject keeps its size) and the ICP is rigid.
@@ -37,6 +38,10 @@ REFERENCE_ORDER: tuple[str, ...] = ("jaw", "maxilla", "hyoid", "cranium", "tongu
 
 PARTIAL_TRIM = 0.7
 """Extra trimming factor of the subject-to-template pairs of partial organs."""
+
+SCREEN_ITERATIONS = 5
+SCREEN_KEEP = 4
+"""Every candidate gets ``SCREEN_ITERATIONS`` ICP steps; the ``SCREEN_KEEP`` best go on."""
 
 RATIO_RANGE = (0.4, 2.5)
 """Plausible subject/template size ratios of a complete organ (a partial one may be smaller)."""
@@ -250,8 +255,9 @@ def align_subject(organs: dict[str, OrganInput], parts: dict[str, PartGeometry],
     s0 = float(rt / rs) if fit_scale else 1.0  # partial organs only: their size says little; keep the subject's
     inits = [Similarity(np.eye(3), ct - s0 * cs, s0)]
     inits += [Similarity(axt @ m @ axs.T, ct - s0 * cs @ (axt @ m @ axs.T).T, s0) for m in _axis_maps()]
+    screened = sorted((symmetric_icp(init, [r], SCREEN_ITERATIONS, fit_scale=fit_scale)[::-1] for init in inits), key=lambda st: st[0])
     best: tuple[float, Similarity] | None = None
-    for init in inits:
+    for _, init in screened[:SCREEN_KEEP]:
         tf, score = symmetric_icp(init, [r], candidate_iterations, fit_scale=fit_scale)
         if best is None or score < best[0] - 1e-12:
             best = (score, tf)

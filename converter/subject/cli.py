@@ -29,7 +29,8 @@ def cmd_build_subject(args: argparse.Namespace) -> int:
         a = summary["alignment"]
         print(f"{result.subject.name}: aligned on {a['reference']} (scale {a['scale']:.3f}, residual {a['residual_mm']:.2f} mm)")
         for n, r in result.registration.items():
-            print(f"  {n:12s} D_mean {r['d_mean_mm']:.2f} mm  D_max {r['d_max_mm']:.2f} mm  sigma {r['sigma_mm']:.2f} mm")
+            extra = f"  [{r['region']}; all subject vertices: D_mean {r['d_mean_all_mm']:.2f} mm]" if "d_mean_all_mm" in r else ""
+            print(f"  {n:12s} D_mean {r['d_mean_mm']:.2f} mm  D_max {r['d_max_mm']:.2f} mm  sigma {r['sigma_mm']:.2f} mm{extra}")
         for n, q in result.quality.items():
             s, t = q["subject"], q["template"]
             print(f"  {n:12s} eta_mean {s['eta_mean']:.3f} (template {t['eta_mean']:.3f})  eta_min {s['eta_min']:.3f} "

@@ -9,7 +9,8 @@ Layout (paths relative to the toml file unless given with ``library``)::
 
     [organs.jaw]                   # organ names are FRANK part names
     surface = "jaw.obj"            # OBJ, STL, PLY, VTK, VTU (a volume mesh gives its boundary)
-    geometry = "complete"          # or "partial"
+    geometry = "complete"          # or "partial" (covers part of the organ, or a different extent)
+    overlap_mm = 5.0               # partial only: counterpart distance after alignment (converter.subject.overlap)
     [organs.hyoid]
     library = "tongue3d/geometry/ICPHyoid3.obj"   # a file of the ArtiSynth library (converter.data)
     [organs.tongue]
@@ -69,6 +70,7 @@ class OrganInput:
     faces: IntArray
     geometry: str
     source: str
+    overlap_mm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -240,12 +242,17 @@ def _organ(name: str, table: object, base: Path, toml: Path) -> OrganInput:
         raise _err(toml, f"{where}: unknown organ '{name}' (known: {', '.join(FRANK_ORGANS)})")
     if not isinstance(table, dict):
         raise _err(toml, f"{where} must be a table")
-    unknown = set(table) - {"surface", "library", "labels", "label", "geometry"}
+    unknown = set(table) - {"surface", "library", "labels", "label", "geometry", "overlap_mm"}
     if unknown:
         raise _err(toml, f"{where}: unknown keys {sorted(unknown)}")
     geometry = table.get("geometry", "complete")
     if geometry not in GEOMETRY:
         raise _err(toml, f"{where}: geometry must be 'complete' or 'partial', got {geometry!r}")
+    overlap = table.get("overlap_mm")
+    if overlap is not None and (isinstance(overlap, bool) or not isinstance(overlap, (int, float)) or not 0 < overlap <= 50):
+        raise _err(toml, f"{where}: overlap_mm must be a number of millimetres in (0, 50], got {overlap!r}")
+    if overlap is not None and geometry != "partial":
+        raise _err(toml, f"{where}: overlap_mm applies to geometry = \"partial\" only")
     given = [k for k in ("surface", "library", "labels") if k in table]
     if len(given) != 1:
         raise _err(toml, f"{where}: give exactly one of 'surface', 'library' or 'labels' (got {given or 'none'})")
@@ -263,7 +270,7 @@ def _organ(name: str, table: object, base: Path, toml: Path) -> OrganInput:
         v, f = read_mesh_file(path)
         source = str(path)
     v, f = check_surface(v, f, source)
-    return OrganInput(name, v, f, geometry, source)
+    return OrganInput(name, v, f, geometry, source, None if overlap is None else float(overlap))
 
 
 def _landmarks(table: object, base: Path, toml: Path) -> list[LandmarkPair]:

@@ -88,6 +88,8 @@ def make_synthetic_subject(
     noise: float = 0.0,
     settings: str = "fast",
     declare_units: bool = False,
+    flip: tuple[str, ...] = (),
+    extra: dict[str, float] | None = None,
 ) -> SyntheticSubject:
     """Write a synthetic subject folder (OBJ per organ + ``subject.toml``) and return its truth.
 
@@ -95,6 +97,8 @@ def make_synthetic_subject(
     ``translation`` (m) is the norm of the random translation. ``crop[organ] = f`` keeps the
     triangles whose centroids lie below the fraction ``f`` of the organ's extent along its first
     principal axis (the organ is then declared partial). ``noise`` is the vertex noise (m, s.d.).
+    Organs in ``flip`` are written with reversed winding. ``extra[organ] = r`` adds anatomy the
+    template lacks: a sphere of radius ``r`` (m) beside the organ, in the same file (then partial).
     """
     rng = np.random.default_rng(seed)
     folder = Path(folder)
@@ -128,8 +132,19 @@ def make_synthetic_subject(
             w, f = compact(w, f)
             geometry = "partial"
             cropped[o] = crop[o]
+        if extra and o in extra:
+            from converter.registration.shapes import sphere_surface
+
+            r = extra[o]
+            lo, hi = w.min(axis=0), w.max(axis=0)
+            sv, sf = sphere_surface(r, (hi[0] + 2.0 * r, 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])), 3)
+            f = np.vstack([f, np.asarray(sf) + len(w)])
+            w = np.vstack([w, sv])
+            geometry = "partial"
         if noise > 0:
             w = w + rng.normal(scale=noise, size=w.shape)
+        if o in flip:
+            f = f[:, ::-1]
         _write_obj(folder / f"{o}.obj", w / per_unit, f)
         lines += [f"[organs.{o}]", f'surface = "{o}.obj"', f'geometry = "{geometry}"', ""]
     toml = folder / "subject.toml"

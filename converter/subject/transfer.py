@@ -110,41 +110,61 @@ class _Context:
     surface_maps: dict[str, SurfaceMap]
 
 
-def _mass_properties(vertices: FloatArray, faces: np.ndarray) -> tuple[float, FloatArray, FloatArray]:
-    """Volume (m^3), centroid (3,) and unit-density inertia about the centroid of a closed mesh
-    (open meshes: the vertex mean and the inertia of unit point masses / V)."""
+CLOSED_ENOUGH = 0.02
+"""A mesh whose divergence-theorem volume is at least this fraction of its bounding box is treated
+as closed for its mass properties (the template hyoid is nearly, not exactly, watertight)."""
+
+
+def _mass_properties(vertices: FloatArray, faces: np.ndarray) -> tuple[float, FloatArray, FloatArray, bool]:
+    """Volume (m^3), centroid (3,), inertia about the centroid and whether it is per unit volume.
+
+    Closed (or nearly closed) meshes: the unit-density volume integrals (inertia in m^5). Open
+    meshes: the vertex mean and the inertia of unit point masses divided by their number (inertia
+    per unit mass, m^2); the volume is then only indicative."""
     import trimesh
 
     m = trimesh.Trimesh(vertices, faces, process=False)
     vol = float(m.volume)
-    if m.is_watertight and abs(vol) > 0:
+    box = float(np.prod(np.ptp(np.asarray(vertices, float), axis=0)))
+    if abs(vol) > 0 and (m.is_watertight or abs(vol) >= CLOSED_ENOUGH * box):
         sign = 1.0 if vol > 0 else -1.0
-        return abs(vol), np.asarray(m.center_mass, float), sign * np.asarray(m.moment_inertia, float)
+        return abs(vol), np.asarray(m.center_mass, float), sign * np.asarray(m.moment_inertia, float), True
     c = vertices.mean(axis=0)
     r = vertices - c
     inertia = (np.eye(3) * np.sum(r * r) - r.T @ r) / len(vertices)
-    return float(abs(vol)), c, inertia
+    return float(abs(vol)), c, inertia, False
+
+
+def valid_inertia(inertia: FloatArray, rtol: float = 1e-6) -> bool:
+    """Positive principal moments that satisfy the triangle inequality (as MuJoCo requires)."""
+    e = np.sort(np.linalg.eigvalsh(0.5 * (inertia + inertia.T)))
+    return bool(e[0] > 0 and e[0] + e[1] >= e[2] * (1 + rtol))
 
 
 def transfer_rigid(part: RigidPart, new_world: FloatArray) -> RigidPart:
     """The rigid part with its registered mesh (world ``new_world`` at rest, same pose) and mass
-    properties updated at constant density."""
+    properties updated at constant density (thesis §3.2.5): mass by the volume ratio, COM by the
+    centroid displacement, inertia by the change of the mesh's inertia. If that change would give
+    an invalid tensor, the template's inertia is scaled instead (mass ratio x length ratio^2)."""
     faces = np.asarray(part.mesh.faces, np.int64)
     new_local = local_vertices(part.pose, new_world)
     out = replace(part, mesh=SurfaceMesh(new_local, faces, source=f"registered from {part.mesh.source}"),
                   com=np.array(part.com, float), inertia=np.array(part.inertia, float))
     if part.mass <= 0:
         return out
-    v0, c0, i0 = _mass_properties(np.asarray(part.mesh.vertices, float), faces)
-    v1, c1, i1 = _mass_properties(new_local, faces)
+    v0, c0, i0, per_volume = _mass_properties(np.asarray(part.mesh.vertices, float), faces)
+    v1, c1, i1, _ = _mass_properties(new_local, faces)
     ratio = v1 / v0 if v0 > 0 else 1.0
     out.mass = float(part.mass * ratio)
     out.com = np.asarray(part.com, float) + (c1 - c0)
-    rho_eff = part.mass / v0 if v0 > 0 else 0.0
-    inertia = np.asarray(part.inertia, float) + rho_eff * (i1 - i0)
+    if per_volume:
+        rho = part.mass / v0
+        inertia = np.asarray(part.inertia, float) + rho * (i1 - i0)
+    else:
+        inertia = np.asarray(part.inertia, float) + out.mass * i1 - part.mass * i0
     inertia = 0.5 * (inertia + inertia.T)
-    if np.linalg.eigvalsh(inertia).min() <= 0:
-        inertia = i1 * (out.mass / max(v1, 1e-300))
+    if not valid_inertia(inertia):
+        inertia = np.asarray(part.inertia, float) * ratio ** (5.0 / 3.0)
     out.inertia = inertia
     return out
 

@@ -162,3 +162,11 @@ def test_cli_bad_input_leaves_nothing(tmp_path, capsys, case):
     assert rc == 2 and err.startswith("frankmj: error: ") and "\n" not in err
     assert not out.exists()
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".out")] == []
+
+
+def test_overlap_distance_key(tmp_path):
+    _obj(tmp_path / "a.obj", *_cube(0.05))
+    _one_line_error(_toml(tmp_path, '[organs.jaw]\nsurface = "a.obj"\ngeometry = "partial"\noverlap_mm = -1\n'), "overlap_mm")
+    _one_line_error(_toml(tmp_path, '[organs.jaw]\nsurface = "a.obj"\noverlap_mm = 4\n'), "overlap_mm", "partial")
+    s = load_subject(_toml(tmp_path, '[organs.jaw]\nsurface = "a.obj"\ngeometry = "partial"\noverlap_mm = 4\n'))
+    assert s.organs["jaw"].overlap_mm == 4.0
