@@ -83,3 +83,24 @@ def test_volume_hessian_is_reassembled_after_each_local_step():
     assert not np.allclose(h1, h2)
     model.set_multipliers(np.full(model.n_elements, 0.5))
     np.testing.assert_allclose(model.hessian_matrix().toarray(), 0.5 * h2, rtol=1e-12, atol=1e-14 * abs(h2).max())
+
+
+def test_flat_rest_element_has_no_unit_and_changes_nothing():
+    """A near-zero-volume rest tet (the frank soft palate has one of 1e-21 m^3) would divide by a zero
+    best-fit scale; it is left out of the energy."""
+    nodes, hexes = hex_block((0.02, 0.03, 0.01), (2, 2, 1))
+    tets = orient_tets(nodes, hex_to_tets(hexes))
+    a, b, c = nodes[tets[0, :3]]
+    n = np.cross(b - a, c - a)
+    apex = (a + b + c) / 3 + 1e-14 * n / np.linalg.norm(n)  # 1e-14 m above the face: volume ~1e-19 m^3
+    nodes = np.vstack([nodes, apex])
+    flat = orient_tets(nodes, np.array([[tets[0, 0], tets[0, 1], tets[0, 2], len(nodes) - 1]]))
+    plain, with_flat = VolumeAsap(nodes, {"tet": tets}), VolumeAsap(nodes, {"tet": np.vstack([tets, flat])})
+    assert with_flat.n_elements == plain.n_elements
+    rng = np.random.default_rng(3)
+    x = _similar(nodes) + 1e-4 * rng.standard_normal(nodes.shape)
+    for model in (plain, with_flat):
+        model.local_step(x)
+    e = with_flat.energy(x)
+    assert np.isfinite(e) and e == pytest.approx(plain.energy(x), rel=1e-12)
+    assert np.isfinite(with_flat.hessian_matrix().data).all()
