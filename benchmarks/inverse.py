@@ -53,6 +53,7 @@ COMPARE = [
     {"derivative": "analytic", "dt": None, "reuse": 4},
     {"derivative": "analytic", "dt": 0.01, "reuse": 1},
     {"derivative": "analytic", "dt": 0.01, "reuse": 4},
+    {"derivative": "analytic", "dt": 0.02, "reuse": 4},
 ]
 
 
