@@ -32,6 +32,7 @@ from converter.registration.correspondence import (
 )
 from converter.registration.elements import FloatArray, IntArray
 from converter.registration.meshes import Landmarks, TriangleSurface
+from converter.registration.pcg import pcg
 from converter.registration.proximity import TriangleMeshIndex
 from converter.registration.timing import ProgressFn, Timings, no_progress
 
@@ -97,44 +98,12 @@ class SpdSequenceSolver:
     ) -> FloatArray:
         """``x`` with ``A x = b``: ``apply_a`` is the product with A (flat vectors), ``matrix()`` A itself."""
         if self._solve is not None:
-            x = _pcg_to_tolerance(apply_a, b, x0, self._solve, self.rtol, self.max_iterations)
-            if x is not None:
-                return x
+            res = pcg(apply_a, b, x0, self._solve, self.max_iterations, rtol=self.rtol)
+            if res.converged:
+                return res.x
         self._solve = _factorise_spd(sp.csc_matrix(matrix()))
         self.factorisations += 1
         return self._solve(b)
-
-
-def _pcg_to_tolerance(
-    apply_a: Callable[[FloatArray], FloatArray],
-    b: FloatArray,
-    x0: FloatArray,
-    precond: Callable[[FloatArray], FloatArray],
-    rtol: float,
-    max_iterations: int,
-) -> FloatArray | None:
-    """PCG for ``A x = b`` from ``x0``; the solution once ``|r| <= rtol |b|``, None if not reached."""
-    x = x0.copy()
-    r = b - apply_a(x)
-    tol2 = (rtol * rtol) * float(np.einsum("i,i->", b, b))
-    z = precond(r)
-    d = z.copy()
-    rz = float(np.einsum("i,i->", r, z))
-    for _ in range(max_iterations + 1):
-        if float(np.einsum("i,i->", r, r)) <= tol2:
-            return x
-        ad = apply_a(d)
-        dad = float(np.einsum("i,i->", d, ad))
-        if dad <= 0 or rz <= 0:
-            return None
-        alpha = rz / dad
-        x += alpha * d
-        r -= alpha * ad
-        z = precond(r)
-        rz_new = float(np.einsum("i,i->", r, z))
-        d = z + (rz_new / rz) * d
-        rz = rz_new
-    return None
 
 
 def _system(pairs: Pairs, asap: TriangleAsap, w: float) -> tuple[Callable[[FloatArray], FloatArray], Callable[[], sp.spmatrix]]:

@@ -52,6 +52,7 @@ from converter.registration.lattice import (
     injective_radius,
 )
 from converter.registration.meshes import Component
+from converter.registration.pcg import pcg
 from converter.registration.quality_control import QualityControl, QualityControlConfig
 from converter.registration.rigid import principal_frame
 from converter.registration.timing import ProgressFn, Timings, no_progress
@@ -187,50 +188,6 @@ class _Embedded:
     @property
     def quality(self) -> QualityControl | None:
         return self.terms.quality
-
-
-def _dot(a: FloatArray, b: FloatArray) -> float:
-    """Inner product of flat vectors without BLAS (a threaded BLAS level-1 call can cost
-    milliseconds on a loaded machine; these vectors are short)."""
-    return float(np.einsum("i,i->", a, b))
-
-
-def pcg(
-    apply_a: Callable[[FloatArray], FloatArray],
-    b: FloatArray,
-    x0: FloatArray,
-    precond: Callable[[FloatArray], FloatArray],
-    iterations: int,
-    free: np.ndarray | None = None,
-    rtol: float = 1e-8,
-) -> FloatArray:
-    """Preconditioned conjugate gradients for SPD ``A x = b`` (flat vectors); DOFs outside ``free`` stay."""
-
-    def masked(v: FloatArray) -> FloatArray:
-        return v if free is None else np.where(free, v, 0.0)
-
-    x = x0.copy()
-    r = masked(b - apply_a(x))
-    bm = masked(b)
-    bnorm = max(np.sqrt(_dot(bm, bm)), 1e-300)
-    z = masked(precond(r))
-    d = z.copy()
-    rz = _dot(r, z)
-    for _ in range(iterations):
-        if np.sqrt(_dot(r, r)) <= rtol * bnorm or rz <= 0:
-            break
-        ad = masked(apply_a(d))
-        dad = _dot(d, ad)
-        if dad <= 0:
-            break
-        alpha = rz / dad
-        x += alpha * d
-        r -= alpha * ad
-        z = masked(precond(r))
-        rz_new = _dot(r, z)
-        d = z + (rz_new / rz) * d
-        rz = rz_new
-    return x
 
 
 class _LevelProblem:
@@ -412,11 +369,11 @@ def transfer(
                     problem.refresh()
                 precond.refresh()
                 b = problem.rhs()
-                p = pcg(problem.apply, b, p, precond, precond.iterations)
+                p = pcg(problem.apply, b, p, precond, precond.iterations).x
                 p, over = _clamp(p, problem, radius, cfg)
                 if over.any():
                     free = np.repeat(~over, 3)
-                    p = pcg(problem.apply, b, p, precond, precond.iterations, free=free)
+                    p = pcg(problem.apply, b, p, precond, precond.iterations, free=free).x
                     p, _ = _clamp(p, problem, radius, cfg)
             with timings.measure("ffd.energy", level, "all"):
                 terms = problem.energy_terms(p)
