@@ -77,6 +77,24 @@ def synthetic():
     return synthetic_spec().compile(), synthetic_index()
 
 
+@pytest.fixture(scope="module")
+def synth(synthetic):
+    """The synthetic model, its four fibre controls, the four vertex sites and a state after 20
+    steps of varying activations: (model, controls, site ids, data)."""
+    from converter.inverse.controls import build_control_map
+    from converter.sim.forward import ModelHandle
+
+    m, index = synthetic
+    h = ModelHandle(m, index)
+    controls = build_control_map(index, h.actuator_id, m.nu, ["f0", "f1", "f2", "f3"])
+    sites = np.array([h.site_id[f"n{i}"] for i in range(1, 5)])
+    d = mujoco.MjData(m)
+    for k in range(20):
+        d.ctrl[:] = 0.3 + 0.2 * np.sin(0.2 * k + np.arange(4))
+        mujoco.mj_step(m, d)
+    return m, controls, sites, d
+
+
 @pytest.fixture(scope="session")
 def jaw_hyoid_folder(tmp_path_factory):
     """The jaw_hyoid template exported once (nu 28 Peck muscles, no flex)."""

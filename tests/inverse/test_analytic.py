@@ -26,7 +26,6 @@ from converter.inverse.linearize import (
     effective_metric,
     quadratic_rows,
 )
-from converter.sim.forward import ModelHandle
 
 BACKENDS = ["splu", pytest.param("cholmod", marks=pytest.mark.skipif(not cholmod_available(),
                                                                       reason="cvxopt not installed"))]
@@ -49,19 +48,6 @@ def _real_next(m, d, controls, a, qfrc=None) -> np.ndarray:
 
 def _rel(pred, real, base) -> float:
     return float(np.linalg.norm(pred - real) / max(np.linalg.norm(real - base), 1e-300))
-
-
-@pytest.fixture(scope="module")
-def synth(synthetic):
-    m, index = synthetic
-    h = ModelHandle(m, index)
-    controls = build_control_map(index, h.actuator_id, m.nu, ["f0", "f1", "f2", "f3"])
-    sites = np.array([h.site_id[f"n{i}"] for i in range(1, 5)])
-    d = mujoco.MjData(m)
-    for k in range(20):
-        d.ctrl[:] = 0.3 + 0.2 * np.sin(0.2 * k + np.arange(4))
-        mujoco.mj_step(m, d)
-    return m, controls, sites, d
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -15,7 +15,6 @@ import pytest
 
 from converter.inverse.controls import build_control_map
 from converter.inverse.linearize import FiniteDifferenceLinearizer
-from converter.sim.forward import ModelHandle
 
 
 def _warm(m: mujoco.MjModel, ctrl_fn, steps: int) -> mujoco.MjData:
@@ -37,16 +36,6 @@ def _real_next(m, d, controls, a) -> tuple[np.ndarray, np.ndarray]:
 
 def _rel(pred, real, base) -> float:
     return float(np.linalg.norm(pred - real) / max(np.linalg.norm(real - base), 1e-300))
-
-
-@pytest.fixture(scope="module")
-def synth(synthetic):
-    m, index = synthetic
-    h = ModelHandle(m, index)
-    controls = build_control_map(index, h.actuator_id, m.nu, ["f0", "f1", "f2", "f3"])
-    sites = np.array([h.site_id[f"n{i}"] for i in range(1, 5)])
-    d = _warm(m, lambda k: 0.3 + 0.2 * np.sin(0.2 * k + np.arange(4)), 20)
-    return m, controls, sites, d
 
 
 @pytest.mark.parametrize("delta", [1e-3, 0.2])

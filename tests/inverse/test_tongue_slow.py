@@ -27,6 +27,19 @@ def test_dorsum_selection_is_reproducible(tongue_handle):
     assert np.abs(y).max() < 0.012  # within 12 mm of the mid-sagittal plane
 
 
+
+def _ramped_state(m, controls):
+    """The state after 30 steps of ramping to tongue 0.05 and jaw openers 0.1 (the jaw then rests on
+    its posterior wall, so the constraint set stays put), and those activations."""
+    d = mujoco.MjData(m)
+    a_mid = np.full(controls.n, 0.05)
+    a_mid[-2:] = 0.1
+    for k in range(30):
+        d.ctrl[:] = controls.ctrl(a_mid * min(1.0, k / 10))
+        mujoco.mj_step(m, d)
+    return d, a_mid
+
+
 @pytest.mark.parametrize("derivative", ["fd", "analytic"])
 def test_tongue_fibre_map_is_affine_on_the_full_model(tongue_handle, derivative):
     """Random tongue activations (jaw openers held at 0.1, so the jaw stays on its posterior wall and
@@ -36,12 +49,7 @@ def test_tongue_fibre_map_is_affine_on_the_full_model(tongue_handle, derivative)
     m = h.model
     controls = build_control_map(h.index, h.actuator_id, m.nu, TONGUE + ["bi_ad", "bi_pd"])
     sites = np.array([h.site_id[s] for s in ("tongue_n869", "tongue_n912", "tongue_n908")])
-    d = mujoco.MjData(m)
-    a_mid = np.full(controls.n, 0.05)
-    a_mid[-2:] = 0.1
-    for k in range(30):  # past the first 0.1 s, while the jaw still slides on the bite stops
-        d.ctrl[:] = controls.ctrl(a_mid * min(1.0, k / 10))
-        mujoco.mj_step(m, d)
+    d, a_mid = _ramped_state(m, controls)
     lin = FiniteDifferenceLinearizer(m, sites, controls, delta=1e-2) if derivative == "fd" \
         else AnalyticLinearizer(m, sites, controls)
     work = mujoco.MjData(m)
@@ -66,12 +74,7 @@ def test_analytic_map_equals_finite_differences_on_the_full_model(tongue_handle)
     m = h.model
     controls = build_control_map(h.index, h.actuator_id, m.nu, TONGUE + ["bi_ad", "bi_pd"])
     sites = np.array([h.site_id[s] for s in ("tongue_n869", "tongue_n912", "marker_lowerincisor")])
-    d = mujoco.MjData(m)
-    a_mid = np.full(controls.n, 0.05)
-    a_mid[-2:] = 0.1
-    for k in range(30):
-        d.ctrl[:] = controls.ctrl(a_mid * min(1.0, k / 10))
-        mujoco.mj_step(m, d)
+    d, a_mid = _ramped_state(m, controls)
     maps = []
     for lin in (AnalyticLinearizer(m, sites, controls), FiniteDifferenceLinearizer(m, sites, controls, delta=1e-4)):
         work = mujoco.MjData(m)
