@@ -99,7 +99,9 @@ def plot_activations(result: TrackingResult, path: Path, predefined: dict[str, f
             ax.axhline(predefined[name], ls="--", color=c)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("activation")
-    ax.set_title(title or "predefined (dashed) vs estimated (solid)")
+    compared = predefined_levels is not None or bool(predefined)
+    suffix = "predefined (dashed) vs estimated (solid)" if compared else "estimated activations"
+    ax.set_title(f"{title}: {suffix}" if title else suffix)
     ax.legend(fontsize=7, ncol=2, loc="upper left")
     ax.grid(alpha=0.3)
     fig.tight_layout()
