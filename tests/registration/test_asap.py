@@ -38,15 +38,19 @@ def test_triangle_similarity_zero_energy_and_recovery():
     np.testing.assert_allclose(model.scales, S, rtol=1e-10)
 
 
+def _small_model(which: str):
+    """A box surface (one-ring units) or a hex block (element units), and its rest nodes."""
+    if which == "tri":
+        v, f = box_surface((0.02, 0.03, 0.01), (3, 3, 2))
+        return TriangleAsap(v, f), v
+    v, hexes = hex_block((0.02, 0.03, 0.01), (2, 3, 2))
+    return VolumeAsap(v, {"hex": hexes}), v
+
+
 @pytest.mark.parametrize("which", ["tri", "vol"])
 def test_quadratic_form_matches_energy(which):
     rng = np.random.default_rng(1)
-    if which == "tri":
-        v, f = box_surface((0.02, 0.03, 0.01), (3, 3, 2))
-        model = TriangleAsap(v, f)
-    else:
-        v, hexes = hex_block((0.02, 0.03, 0.01), (2, 3, 2))
-        model = VolumeAsap(v, {"hex": hexes})
+    model, v = _small_model(which)
     y = _similar(v) + 1e-3 * rng.normal(size=v.shape)
     model.local_step(y)
     h, b = model.hessian_matrix(), model.rhs().ravel()
@@ -59,12 +63,8 @@ def test_quadratic_form_matches_energy(which):
 @pytest.mark.parametrize("which", ["tri", "vol"])
 def test_scalar_hessian_is_the_xyz_average_of_the_hessian(which):
     rng = np.random.default_rng(2)
-    if which == "tri":
-        v, f = box_surface((0.02, 0.03, 0.01), (3, 3, 2))
-        model = TriangleAsap(v, f)
-    else:
-        v, hexes = hex_block((0.02, 0.03, 0.01), (2, 3, 2))
-        model = VolumeAsap(v, {"hex": hexes})
+    model, v = _small_model(which)
+    if which == "vol":
         model.set_multipliers(rng.uniform(0.2, 1.0, size=model.n_elements))
     model.local_step(_similar(v) + 1e-3 * rng.normal(size=v.shape))
     h = model.hessian_matrix().tocsr()
