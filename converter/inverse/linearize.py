@@ -481,11 +481,12 @@ def solve_spd(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, n: int, rhs:
         X = np.array(X)
     else:
         from scipy import sparse
-        from scipy.sparse.linalg import splu
+
+        from converter.sparse import factor_spd
 
         A = sparse.csc_matrix((vals, (rows, cols)), shape=(n, n))
         t1 = time.perf_counter()
-        lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        lu = factor_spd(A)
         t2 = time.perf_counter()
         # column by column: SuperLU's multi-column solve is ~3x slower than this loop here
         X = np.column_stack([lu.solve(np.ascontiguousarray(rhs[:, j])) for j in range(rhs.shape[1])]) \

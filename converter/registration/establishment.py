@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
 
 from converter.registration.asap import TriangleAsap
 from converter.registration.correspondence import (
@@ -35,6 +34,7 @@ from converter.registration.meshes import Landmarks, TriangleSurface
 from converter.registration.pcg import pcg
 from converter.registration.proximity import TriangleMeshIndex
 from converter.registration.timing import ProgressFn, Timings, no_progress
+from converter.sparse import factor_spd
 
 
 @dataclass(frozen=True)
@@ -68,8 +68,7 @@ class EstablishmentResult:
 
 def _factorise_spd(a: sp.csc_matrix) -> Callable[[FloatArray], FloatArray]:
     shift = 1e-12 * float(np.abs(a.diagonal()).mean() or 1.0)
-    lu = splu(a + shift * sp.identity(a.shape[0], format="csc"), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-    return lu.solve
+    return factor_spd(a + shift * sp.identity(a.shape[0], format="csc")).solve
 
 
 def solve_spd(a: sp.spmatrix, b: FloatArray) -> FloatArray:

@@ -36,7 +36,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
 
 from converter.errors import InputError
 from converter.registration.asap import AsapModel, VolumeAsap, asap_for
@@ -56,6 +55,7 @@ from converter.registration.pcg import pcg
 from converter.registration.quality_control import QualityControl, QualityControlConfig
 from converter.registration.rigid import principal_frame
 from converter.registration.timing import ProgressFn, Timings, no_progress
+from converter.sparse import factor_spd
 
 Monitor = Callable[[dict[str, FloatArray]], dict[str, float]]
 """Called with the current node positions of every component after each iteration; returns
@@ -432,10 +432,9 @@ class _Preconditioner:
 def _factorise(problem: _LevelProblem, kind: str) -> Callable[[FloatArray], FloatArray]:
     """Preconditioner of one level: the level's Hessian (``"full"``) or its xyz-decoupled scalar
     part ``sum_k H[k::3, k::3] / 3`` (``"scalar"``, 9x fewer nonzeros), factorised once (SuperLU)."""
-    opts = dict(permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     if kind == "full":
-        return splu(problem.hessian_matrix(), **opts).solve  # type: ignore[arg-type]
-    lu = splu(problem.scalar_hessian(), **opts)  # type: ignore[arg-type]
+        return factor_spd(problem.hessian_matrix()).solve
+    lu = factor_spd(problem.scalar_hessian())
 
     def solve(r: FloatArray) -> FloatArray:
         return lu.solve(r.reshape(-1, 3)).ravel()
