@@ -110,8 +110,14 @@ def area_radius(vertices: FloatArray, faces: IntArray) -> tuple[FloatArray, floa
     return c, float(np.sqrt(r2))
 
 
-def compact(vertices: FloatArray, faces: IntArray) -> tuple[FloatArray, IntArray]:
-    """The mesh without unreferenced vertices (faces renumbered)."""
+def submesh(faces: IntArray) -> tuple[IntArray, IntArray]:
+    """The vertex indices ``faces`` use (sorted) and the faces renumbered into them."""
     f = np.asarray(faces, np.int64)
     used, inv = np.unique(f, return_inverse=True)
-    return np.asarray(vertices, float)[used], inv.reshape(f.shape)
+    return used, inv.reshape(f.shape)
+
+
+def compact(vertices: FloatArray, faces: IntArray) -> tuple[FloatArray, IntArray]:
+    """The mesh without unreferenced vertices (faces renumbered)."""
+    used, f = submesh(faces)
+    return np.asarray(vertices, float)[used], f

@@ -46,7 +46,6 @@ from converter.registration import (
     QualityControlConfig,
     TriangleSurface,
     establish_pairs,
-    spffd,
     transfer,
 )
 from converter.registration.correspondence import Pairs
@@ -65,7 +64,7 @@ from converter.subject.alignment import (
 )
 from converter.subject.manifest import GroupSpec, SubjectInput, load_subject
 from converter.subject.overlap import OVERLAP_MM, Overlap, find_overlap, orient_like
-from converter.subject.parts import PartGeometry, compact, template_parts
+from converter.subject.parts import PartGeometry, compact, submesh, template_parts
 from converter.subject.transfer import transfer_template
 from converter.template.model import Template
 
@@ -143,13 +142,11 @@ class Settings:
                             "level_iterations": per_level, "repeat_finest": not carried, "quality": q})
 
 
-_PRECONDITIONER = "jacobi" if "jacobi" in getattr(spffd, "PRECONDITIONERS", ()) else "scalar"
-_FFD = FfdConfig(w_reg=0.05, preconditioner=_PRECONDITIONER, pcg_iterations=10, quality=QualityControlConfig(weight=10.0))
+_FFD = FfdConfig(w_reg=0.05, preconditioner="jacobi", pcg_iterations=10, quality=QualityControlConfig(weight=10.0))
 """SPFFD of the subject groups: the energy of the real-geometry experiment
 (:data:`converter.registration.experiments.REAL_SPFFD`) with quality weight 10 (at 3 the Ian tongue
-has no admissible iterate in 60 and needs the x3 retry); the factorisation-free Jacobi
-preconditioner where the engine has it (about twice as fast on the subject lattices), else the
-factorised scalar one."""
+has no admissible iterate in 60 and needs the x3 retry) and the factorisation-free Jacobi
+preconditioner (about twice as fast on the subject lattices as the factorised scalar one)."""
 
 SETTINGS: dict[str, Settings] = {
     "fast": Settings(EstablishmentConfig(w_step=0.1, max_iterations=15), _FFD, finest_spacing=0.004, carried_spacing=0.01,
@@ -348,12 +345,6 @@ def registration_cells(part: PartGeometry) -> dict[str, IntArray] | None:
     return out
 
 
-def _submesh(nodes: FloatArray, faces: IntArray) -> tuple[IntArray, IntArray]:
-    """Node indices used by ``faces`` and the faces renumbered into them."""
-    used, inv = np.unique(np.asarray(faces, np.int64), return_inverse=True)
-    return used, inv.reshape(-1, 3)
-
-
 def _members(group: GroupSpec, ctx: _Context) -> tuple[list[_Member], list[str]]:
     """The group's registration components and the deformed skins/auxiliary surfaces that are not
     embedded but carried afterwards (:func:`_carry`)."""
@@ -376,7 +367,7 @@ def _members(group: GroupSpec, ctx: _Context) -> tuple[list[_Member], list[str]]
     for n in refs:
         p = parts[n]
         if n in targets and n in overlaps:
-            idx, f = _submesh(p.nodes, overlaps[n].template_faces)
+            idx, f = submesh(overlaps[n].template_faces)
             comp = Component(f"{n}@overlap", p.nodes[idx], triangles=f, target=overlaps[n].target(targets[n]))
             members.append(_Member(comp, n, idx, start[n][idx], False, targets[n]))
         if n not in inside and (n in landmarks or (n in targets and n not in overlaps)):
