@@ -233,6 +233,13 @@ def _add_node_bodies(spec: mujoco.MjSpec, part: SoftPart, free: list[int], nodes
     model are those of adding the bodies directly.
     """
     alpha = part.material.rayleigh_alpha
+    prefix = f"{part.name}_"
+
+    def local(fmt: str, n: int) -> str:  # the name inside the sub-spec: attach adds the prefix
+        name = fmt.format(part=part.name, node=n)
+        assert name.startswith(prefix), fmt
+        return name[len(prefix):]
+
     for k, start in enumerate(range(0, len(free), NODE_CHUNK)):
         sub = mujoco.MjSpec()
         sub.default.name = f"nodes{k}"
@@ -241,14 +248,14 @@ def _add_node_bodies(spec: mujoco.MjSpec, part: SoftPart, free: list[int], nodes
             mass = max(float(masses[n]), 1e-7)
             body = sub.worldbody.add_body(pos=nodes[n].tolist(), explicitinertial=True, mass=mass,
                                           ipos=[0.0, 0.0, 0.0], inertia=[mass * 1e-6] * 3)
-            body.name = f"s{n}"  # + prefix "<part>_" = NODE_BODY
+            body.name = local(NODE_BODY, n)
             for ax, label in zip(_AXES, "xyz"):
                 joint = body.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax, damping=alpha * mass)
                 joint.name = f"{body.name}_{label}"
             vertex = body.add_body()
-            vertex.name = f"v{n}"  # VERTEX_BODY
-            vertex.add_site().name = f"n{n}"  # VERTEX_SITE
-        spec.attach(sub, frame=spec.worldbody.add_frame(), prefix=f"{part.name}_")
+            vertex.name = local(VERTEX_BODY, n)
+            vertex.add_site().name = local(VERTEX_SITE, n)
+        spec.attach(sub, frame=spec.worldbody.add_frame(), prefix=prefix)
 
 
 def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts: WriterOptions,
