@@ -33,12 +33,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_one(template: str, steps: int, timestep: float) -> dict:
-    import mujoco
-
     from converter.mjcf.export import load_index, load_model, write_model_folder
     from converter.mjcf.writer import WriterOptions
     from converter.sim.forward import ModelHandle
-    from converter.sim.scenario import compile_program, load_scenario
     from converter.template import build_template
 
     t0 = time.perf_counter()
@@ -49,16 +46,8 @@ def run_one(template: str, steps: int, timestep: float) -> dict:
         folder = write_model_folder(tpl, Path(tmp) / "m", WriterOptions(timestep=timestep))
         t_export = time.perf_counter() - t0
         h = ModelHandle(load_model(folder), load_index(folder))
-    scenario = load_scenario(ROOT / "scenarios" / "vowel_a.toml")
-    program = compile_program(scenario, h.index, h.actuator_id, h.model.nu)
-    m, d = h.model, mujoco.MjData(h.model)
-    times = []
-    for _ in range(steps):
-        d.ctrl[:] = program.controls(d.time + m.opt.timestep)
-        t0 = time.perf_counter()
-        mujoco.mj_step(m, d)
-        times.append(time.perf_counter() - t0)
-    times = np.array(times)
+    m = h.model
+    times, d, _, _ = _run_program(m, _vowel_a(h), steps)
     return {
         "template": template, "nq": m.nq, "nv": m.nv, "nu": m.nu, "nflexvert": m.nflexvert,
         "timestep_s": m.opt.timestep, "steps": steps,
@@ -70,11 +59,19 @@ def run_one(template: str, steps: int, timestep: float) -> dict:
     }
 
 
-def _run_program(m, prog) -> tuple[np.ndarray, np.ndarray, float, int]:  # type: ignore[no-untyped-def]
+def _vowel_a(h):  # type: ignore[no-untyped-def]
+    """The /a/ activation program (scenarios/vowel_a.toml) on a model handle."""
+    from converter.sim.scenario import compile_program, load_scenario
+
+    return compile_program(load_scenario(ROOT / "scenarios" / "vowel_a.toml"), h.index, h.actuator_id, h.model.nu)
+
+
+def _run_program(m, prog, steps: int):  # type: ignore[no-untyped-def]
+    """Step ``steps`` times from rest under ``prog``: (step times s, final data, constraint-stage
+    share of the step time, largest nefc)."""
     import mujoco
 
     d = mujoco.MjData(m)
-    steps = round(0.4 / m.opt.timestep)
     times, nefc = [], 0
     for _ in range(steps):
         d.ctrl[:] = prog.controls(d.time + m.opt.timestep)
@@ -84,7 +81,7 @@ def _run_program(m, prog) -> tuple[np.ndarray, np.ndarray, float, int]:  # type:
         nefc = max(nefc, d.nefc)
     t = d.timer
     share = t[mujoco.mjtTimer.mjTIMER_CONSTRAINT].duration / max(t[mujoco.mjtTimer.mjTIMER_STEP].duration, 1e-12)
-    return np.array(times), d.flexvert_xpos.copy(), share, nefc
+    return np.array(times), d, share, nefc
 
 
 def sweep() -> None:
@@ -92,13 +89,11 @@ def sweep() -> None:
 
     from converter.mjcf.export import load_index, load_model, write_model_folder
     from converter.sim.forward import ModelHandle
-    from converter.sim.scenario import compile_program, load_scenario
     from converter.template import build_template
 
     with tempfile.TemporaryDirectory() as tmp:
         folder = write_model_folder(build_template("jaw_hyoid_tongue"), Path(tmp) / "m")
-        h = ModelHandle(load_model(folder), load_index(folder))
-        prog = compile_program(load_scenario(ROOT / "scenarios" / "vowel_a.toml"), h.index, h.actuator_id, h.model.nu)
+        prog = _vowel_a(ModelHandle(load_model(folder), load_index(folder)))
 
         def model(dt: float, constraints: bool):  # type: ignore[no-untyped-def]
             m = load_model(folder)
@@ -107,13 +102,13 @@ def sweep() -> None:
                 m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
             return m
 
-        _, ref, _, _ = _run_program(model(0.002, True), prog)
+        _, ref, _, _ = _run_program(model(0.002, True), prog, round(0.4 / 0.002))
         print("/a/ on jaw_hyoid_tongue, 0.4 s; node error = end-posture flex vertex distance to the dt 2 ms run")
         print(f"{'dt ms':>6} {'constraints':>11} {'ms/step':>8} {'RTF':>6} {'max nefc':>8} {'constr %':>8} {'err mean mm':>11} {'err max mm':>10}")
         for dt in (0.005, 0.01, 0.02):
             for on in (True, False):
-                times, x, share, nefc = _run_program(model(dt, on), prog)
-                err = np.linalg.norm(x - ref, axis=1) * 1e3
+                times, d, share, nefc = _run_program(model(dt, on), prog, round(0.4 / dt))
+                err = np.linalg.norm(d.flexvert_xpos - ref.flexvert_xpos, axis=1) * 1e3
                 ms = float(np.median(times) * 1e3)
                 print(f"{dt * 1e3:>6.0f} {on!s:>11} {ms:>8.2f} {dt * 1e3 / ms:>6.2f} {nefc:>8d} {share * 100:>8.0f} "
                       f"{err.mean():>11.3f} {err.max():>10.3f}")
