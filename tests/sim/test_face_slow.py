@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -26,7 +25,7 @@ SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 def _ring(template, h: ModelHandle, xpos: np.ndarray) -> list[np.ndarray]:
     """World polylines of the OOM fascicles (anchors embedded in face elements) from vertex positions."""
     flex = h.index["flexes"]["face"]
-    fid = mujoco.mj_name2id(h.model, mujoco.mjtObj.mjOBJ_FLEX, "face")
+    fid = h.flex_id("face")
     row = {int(n): int(h.model.flex_vertadr[fid]) + i for i, n in enumerate(flex["vertex_nodes"])}
     lines = []
     for name in ("OOM_L", "OOM_R"):
