@@ -84,7 +84,7 @@ def _run_program(m, prog, steps: int):  # type: ignore[no-untyped-def]
     return np.array(times), d, share, nefc
 
 
-def sweep() -> None:
+def sweep(rounds: int = 3) -> None:
     import mujoco
 
     from converter.mjcf.export import load_index, load_model, write_model_folder
@@ -95,23 +95,38 @@ def sweep() -> None:
         folder = write_model_folder(build_template("jaw_hyoid_tongue"), Path(tmp) / "m")
         prog = _vowel_a(ModelHandle(load_model(folder), load_index(folder)))
 
-        def model(dt: float, constraints: bool):  # type: ignore[no-untyped-def]
+        def model(dt: float, constraints: bool, iterations: int | None):  # type: ignore[no-untyped-def]
             m = load_model(folder)
             m.opt.timestep = dt
             if not constraints:
                 m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+            if iterations is not None:
+                m.opt.iterations = iterations
             return m
 
-        _, ref, _, _ = _run_program(model(0.002, True), prog, round(0.4 / 0.002))
-        print("/a/ on jaw_hyoid_tongue, 0.4 s; node error = end-posture flex vertex distance to the dt 2 ms run")
-        print(f"{'dt ms':>6} {'constraints':>11} {'ms/step':>8} {'RTF':>6} {'max nefc':>8} {'constr %':>8} {'err mean mm':>11} {'err max mm':>10}")
-        for dt in (0.005, 0.01, 0.02):
-            for on in (True, False):
-                times, d, share, nefc = _run_program(model(dt, on), prog, round(0.4 / dt))
-                err = np.linalg.norm(d.flexvert_xpos - ref.flexvert_xpos, axis=1) * 1e3
-                ms = float(np.median(times) * 1e3)
-                print(f"{dt * 1e3:>6.0f} {on!s:>11} {ms:>8.2f} {dt * 1e3 / ms:>6.2f} {nefc:>8d} {share * 100:>8.0f} "
-                      f"{err.mean():>11.3f} {err.max():>10.3f}")
+        _, ref, _, _ = _run_program(model(0.002, True, None), prog, round(0.4 / 0.002))
+        # (dt, constraints, iteration cap): None = the exported model's cap; 100 = MuJoCo's default,
+        # which is also what a constraint-free step needs (it is then the M+K CG itself)
+        configs = [(0.005, True, 100), (0.005, True, None), (0.01, True, None), (0.02, True, None),
+                   (0.005, False, 100), (0.01, False, 100), (0.02, False, 100)]
+        times: dict = {c: [] for c in configs}
+        rows: dict = {}
+        for _ in range(rounds):  # interleaved rounds, best median: the machine's speed drifts
+            for c in configs:
+                t, d, share, nefc = _run_program(model(*c), prog, round(0.4 / c[0]))
+                times[c].append(float(np.median(t) * 1e3))
+                rows[c] = (d, share, nefc)
+        print("/a/ on jaw_hyoid_tongue, 0.4 s; node error = end-posture flex vertex distance to the dt 2 ms run;")
+        print(f"ms/step = best of {rounds} interleaved runs' medians")
+        print(f"{'dt ms':>6} {'constraints':>11} {'iter cap':>8} {'ms/step':>8} {'RTF':>6} {'max nefc':>8} {'constr %':>8} "
+              f"{'err mean mm':>11} {'err max mm':>10}")
+        for c in configs:
+            d, share, nefc = rows[c]
+            err = np.linalg.norm(d.flexvert_xpos - ref.flexvert_xpos, axis=1) * 1e3
+            ms = min(times[c])
+            cap = c[2] if c[2] is not None else model(*c).opt.iterations
+            print(f"{c[0] * 1e3:>6.0f} {c[1]!s:>11} {cap:>8d} {ms:>8.2f} {c[0] * 1e3 / ms:>6.2f} {nefc:>8d} "
+                  f"{share * 100:>8.0f} {err.mean():>11.3f} {err.max():>10.3f}")
 
 
 def main() -> None:

@@ -65,6 +65,14 @@ CONTACT_STOP = (4, 16)  # contype/conaffinity bits of the two bite stops (one pe
 # stop the other side's point, which lies 0.6-0.7 mm below it at rest; bit 8 is the tongue's)
 _AXES = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
 ARENA_BASE, ARENA_BODIES, ARENA_PER_BODY = 512 << 20, 5000, 48 << 10  # bytes, bodies, bytes per extra body
+# Solver iteration cap when an always-active equality row (the TMJ guide) is present. Under
+# integrator="discrete" with solver="Newton", MuJoCo 4.0.1's ``opt.iterations`` caps both the Newton
+# iterations and the block-preconditioned CG that computes qacc_smooth. With any constraint row the
+# step is the Newton solution (a direct sparse Cholesky; 1-3 iterations in every scenario), and the
+# smooth CG only seeds it, yet at the default cap of 100 it ran all 100 iterations every step without
+# converging: ~22 % of the step. Measured on jaw_hyoid_tongue /a/ and /i/: caps 4-100 give identical end
+# postures (to 1e-4 mm); see benchmarks/forward.py --sweep.
+NEWTON_ITERATIONS = 10
 
 
 @dataclass
@@ -75,6 +83,8 @@ class WriterOptions:
     MuJoCo's Stable Neo-Hookean material (robust at large strain; not writable to XML, see
     :mod:`converter.mjcf.export`), 0 for Saint Venant-Kirchhoff. ``contacts``: frictionless
     tongue-maxilla/jaw contact through convex bone patches (:mod:`converter.mjcf.contacts`).
+    ``iterations``: MuJoCo's solver iteration cap; None = :data:`NEWTON_ITERATIONS` when the model has
+    the TMJ guide equality (so every step is a Newton solve), MuJoCo's default otherwise.
     """
 
     timestep: float = 0.005
@@ -83,6 +93,7 @@ class WriterOptions:
     vertex_radius: float = 0.0005
     include_disabled_muscles: bool = False
     contacts: bool = True
+    iterations: int | None = None
 
 
 @dataclass
@@ -575,6 +586,13 @@ def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[m
                 pos = anchor.local if not part.fixed else part.pose[:3, :3] @ anchor.local + part.pose[:3, 3]
                 parent.add_site(name=site, pos=np.asarray(pos).tolist(), rgba=[1, 0.8, 0, 1], group=2)
                 index.markers[mname] = site
+    if opts.iterations is not None:
+        spec.option.iterations = opts.iterations
+    elif index.tmj:
+        spec.option.iterations = NEWTON_ITERATIONS
+        index.notes.append(f"solver iterations capped at {NEWTON_ITERATIONS}: the TMJ guide equality makes every "
+                           "step a Newton solve, and the cap stops MuJoCo's qacc_smooth CG (which only seeds "
+                           "Newton) from running 100 unconverged iterations per step")
     n_bodies = len(spec.bodies)
     if n_bodies > ARENA_BODIES:
         # The collision broadphase's scratch space grows with the number of bodies: the full face

@@ -92,3 +92,29 @@ def test_vowel_i_raises_and_fronts_the_dorsum_behind_the_teeth(handle):
     assert out["stable"] and out["inverted_tets"] == 0
     dx, _, dz = out["tongue_dorsum_displacement_m"]
     assert dx < -3e-3 and dz > 0.0  # GGP pulls the tongue body forward (-x) and the dorsum rises
+
+
+def test_iteration_cap_leaves_the_step_unchanged(handle):
+    """The writer caps opt.iterations (NEWTON_ITERATIONS) because the TMJ equality makes every step a
+    Newton solve; 30 steps of /a/ with MuJoCo's default cap of 100 must give the same state."""
+    from converter.mjcf.writer import NEWTON_ITERATIONS
+
+    m = handle.model
+    assert m.opt.iterations == NEWTON_ITERATIONS and m.neq >= 1
+    program = compile_program(load_scenario(SCENARIOS / "vowel_a.toml"), handle.index, handle.actuator_id, m.nu)
+    states = []
+    for cap in (NEWTON_ITERATIONS, 100):
+        m.opt.iterations = cap
+        try:
+            d = mujoco.MjData(m)
+            niter = 0
+            for _ in range(30):
+                d.ctrl[:] = program.controls(d.time + m.opt.timestep)
+                mujoco.mj_step(m, d)
+                assert d.nefc > 0  # the guide row at least: the step is Newton's, not the smooth CG's
+                niter = max(niter, int(d.solver_niter[0]))
+            states.append(d.qpos.copy())
+        finally:
+            m.opt.iterations = NEWTON_ITERATIONS
+        assert niter < NEWTON_ITERATIONS  # Newton converged well inside the cap
+    assert np.abs(states[0] - states[1]).max() < 1e-9  # m (and rad)
