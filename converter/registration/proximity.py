@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from converter.geometry import FaceTable, dot3, triangle_params
 from converter.registration.elements import FloatArray, IntArray
 
 NDArrayBool = np.ndarray
@@ -62,66 +63,6 @@ def boundary_vertices(n_vertices: int, faces: IntArray) -> NDArrayBool:
     return mask
 
 
-def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
-
-
-@dataclass(frozen=True)
-class _FaceData:
-    """Per-face constants of the closest-point projection (computed once per mesh state): one row
-    per face, ``[a (3), ab (3), ac (3), |ab|^2, ab.ac, |ac|^2, 1/(|ab|^2|ac|^2 - (ab.ac)^2)]``, so
-    a query gathers one contiguous row per candidate."""
-
-    table: FloatArray  # (F, 13)
-
-    @staticmethod
-    def of(vertices: FloatArray, faces: IntArray) -> "_FaceData":
-        a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
-        ab, ac = b - a, c - a
-        d00, d01, d11 = _dot(ab, ab), _dot(ab, ac), _dot(ac, ac)
-        inv_den = 1.0 / np.maximum(d00 * d11 - d01 * d01, 1e-300)
-        return _FaceData(np.concatenate([a, ab, ac, np.stack([d00, d01, d11, inv_den], axis=1)], axis=1))
-
-
-def _triangle_params(p: FloatArray, fd: _FaceData, face: IntArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Closest points on triangles ``face`` (P,) to points ``p`` (P, 3) as ``a + s ab + t ac``.
-
-    Returns ``(s, t, d2)``, ``d2`` the squared distance. The projection on the plane where it
-    falls inside the triangle, otherwise the closest of the projections on the edges ab, bc, ca
-    (the first on ties). Everything follows from the dot products of ``ap``, ``ab`` and ``ac``.
-    """
-    row = fd.table[face]
-    ap = p - row[:, 0:3]
-    ab, ac = row[:, 3:6], row[:, 6:9]
-    d20, d21, dpp = _dot(ap, ab), _dot(ap, ac), _dot(ap, ap)
-    d00, d01, d11, inv = row[:, 9], row[:, 10], row[:, 11], row[:, 12]
-    s = (d11 * d20 - d01 * d21) * inv
-    t = (d00 * d21 - d01 * d20) * inv
-    inside = (s >= 0) & (t >= 0) & (s + t <= 1)
-    # edge ab: a + e ab; edge bc: b + e (c - b); edge ca: c + e (a - c)
-    e_ab = np.clip(d20 / np.maximum(d00, 1e-300), 0.0, 1.0)
-    bp_e = d21 - d20 - d01 + d00
-    len_bc = np.maximum(d11 - 2.0 * d01 + d00, 1e-300)
-    e_bc = np.clip(bp_e / len_bc, 0.0, 1.0)
-    cp_e = d11 - d21  # (p - c) . (a - c)
-    e_ca = np.clip(cp_e / np.maximum(d11, 1e-300), 0.0, 1.0)
-    dist = np.stack(
-        [
-            dpp - 2.0 * e_ab * d20 + e_ab * e_ab * d00,
-            (dpp - 2.0 * d20 + d00) - 2.0 * e_bc * bp_e + e_bc * e_bc * len_bc,
-            (dpp - 2.0 * d21 + d11) - 2.0 * e_ca * cp_e + e_ca * e_ca * d11,
-        ]
-    )
-    k = np.argmin(dist, axis=0)
-    es = np.where(k == 0, e_ab, np.where(k == 1, 1.0 - e_bc, 0.0))
-    et = np.where(k == 0, 0.0, np.where(k == 1, e_bc, 1.0 - e_ca))
-    d_edge = np.take_along_axis(dist, k[None], axis=0)[0]
-    s = np.where(inside, s, es)  # (degenerate triangles are never "inside": s, t may overflow there)
-    t = np.where(inside, t, et)
-    d_plane = dpp - 2.0 * (s * d20 + t * d21) + s * s * d00 + 2.0 * s * t * d01 + t * t * d11
-    return s, t, np.maximum(np.where(inside, d_plane, d_edge), 0.0)
-
-
 class TriangleMeshIndex:
     """Closest-point index of one triangle mesh (``vertices`` (V, 3) m, ``faces`` (F, 3))."""
 
@@ -137,7 +78,7 @@ class TriangleMeshIndex:
         self.k = min(k, len(self.vertices))
         self.tree = cKDTree(self.vertices)
         self.normals = vertex_normals(self.vertices, self.faces)
-        self._faces = _FaceData.of(self.vertices, self.faces)
+        self._faces = FaceTable.of(self.vertices, self.faces)
 
     def moved(self, vertices: FloatArray) -> "TriangleMeshIndex":
         """The index of the same mesh with its vertices at ``vertices`` (V, 3): the topology
@@ -165,14 +106,14 @@ class TriangleMeshIndex:
         _, nearest = self.tree.query(points, k=self.k)
         cand = self.vertex_faces[nearest.reshape(q, -1)].reshape(q, -1)  # (Q, k*valence), -1 padded
         qi, face = _unique_candidates(cand)
-        s, t, d2 = _triangle_params(points[qi], self._faces, face)
+        s, t, d2 = triangle_params(points[qi], self._faces, face)
         best = _first_minimum(qi, d2, q)
         face, s, t = face[best], s[best], t[best]
         row = self._faces.table[face]
         point = row[:, 0:3] + s[:, None] * row[:, 3:6] + t[:, None] * row[:, 6:9]
         b = np.stack([1.0 - s - t, s, t], axis=1)
         diff = point - points
-        d2 = _dot(diff, diff)
+        d2 = dot3(diff, diff)
         fv = self.faces[face]
         normal = np.einsum("qk,qki->qi", b, self.normals[fv])
         normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
