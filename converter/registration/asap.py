@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from converter.registration.elements import ELEMENT_ORDER, FloatArray, IntArray, stiffness_matrices
+from converter.registration.elements import ELEMENT_ORDER, FloatArray, IntArray, degenerate, stiffness_matrices
 from converter.registration.rigid import proper_rotation
 
 _MIN_SCALE = 1e-6
@@ -202,16 +202,11 @@ class _ElementGroup:
     k_rest: FloatArray  # (E, k, 3): K_e applied to the rest shape
 
 
-DEGENERATE_VOLUME = 1e-9
-"""Elements whose rest volume is below this fraction of their kind's median are left out of the ASAP
-energy (a flat rest element has zero stiffness, so its best-fit scale is undefined)."""
-
-
 @dataclass
 class VolumeAsap:
     """ASAP energy of a volumetric mesh with one unit per element (see module docstring).
 
-    Degenerate rest elements (volume below :data:`DEGENERATE_VOLUME` of the median) have no unit."""
+    Degenerate rest elements (:func:`converter.registration.elements.degenerate`) have no unit."""
 
     rest_nodes: FloatArray
     cells: dict[str, IntArray]
@@ -231,7 +226,7 @@ class VolumeAsap:
             xr = self.rest_nodes[conn]
             xr = xr - xr.mean(axis=1, keepdims=True)
             k, vol = stiffness_matrices(xr, kind, self.poisson)
-            flat = np.abs(vol) <= DEGENERATE_VOLUME * np.median(np.abs(vol))
+            flat = degenerate(vol)
             if flat.any():  # no stiffness and no defined best-fit scale: such an element has no unit
                 conn, xr, k, vol = conn[~flat], xr[~flat], k[~flat], vol[~flat]
                 if len(conn) == 0:

@@ -49,6 +49,7 @@ from converter.registration import (
     transfer,
 )
 from converter.registration.correspondence import Pairs
+from converter.registration.elements import degenerate
 from converter.registration.establishment import EstablishmentConfig
 from converter.registration.metrics import surface_distance
 from converter.registration.proximity import TriangleMeshIndex
@@ -326,22 +327,15 @@ class _Context:
     pairs: dict[str, Pairs] = field(default_factory=dict)
 
 
-DEGENERATE_VOLUME = 1e-6
-"""Elements whose rest volume is below this fraction of their type's median have no shape (zero
-stiffness): they are left out of the shape and quality energies (their nodes still move with the
-lattice). The frank soft palate has one (1e-21 m^3)."""
-
-
 def registration_cells(part: PartGeometry) -> dict[str, IntArray] | None:
-    """The part's cells without degenerate elements (see :data:`DEGENERATE_VOLUME`)."""
+    """The part's cells without degenerate elements (:func:`converter.registration.elements.degenerate`)."""
     if part.cells is None:
         return None
     from converter.quality import element_volumes
 
     out = {}
     for kind, conn in part.cells.items():
-        vol = np.abs(element_volumes(part.nodes, conn, kind))
-        out[kind] = conn[vol > DEGENERATE_VOLUME * float(np.median(vol))]
+        out[kind] = conn[~degenerate(element_volumes(part.nodes, conn, kind))]
     return out
 
 
