@@ -329,10 +329,10 @@ def quadratic_rows(model: mujoco.MjModel, data: mujoco.MjData, J=None) -> np.nda
     jar = J @ np.asarray(d.qacc, float) - np.asarray(d.efc_aref[:n], float)
     typ = np.asarray(d.efc_type[:n])
     C = mujoco.mjtConstraint
-    if np.any(typ == C.mjCNSTR_CONTACT_ELLIPTIC):
+    if np.any(typ == int(C.mjCNSTR_CONTACT_ELLIPTIC)):
         raise ValueError("elliptic friction cones are not supported by the analytic derivative (use 'fd')")
-    eq = typ == C.mjCNSTR_EQUALITY
-    fric = (typ == C.mjCNSTR_FRICTION_DOF) | (typ == C.mjCNSTR_FRICTION_TENDON)
+    eq = typ == int(C.mjCNSTR_EQUALITY)
+    fric = (typ == int(C.mjCNSTR_FRICTION_DOF)) | (typ == int(C.mjCNSTR_FRICTION_TENDON))
     bound = np.asarray(d.efc_R[:n], float) * np.asarray(d.efc_frictionloss[:n], float)
     active = eq | (fric & (np.abs(jar) < bound)) | (~eq & ~fric & (jar < 0))
     return np.flatnonzero(active & (np.asarray(d.efc_D[:n]) > 0))
@@ -409,12 +409,13 @@ def actuator_tangent_gains(model: mujoco.MjModel, data: mujoco.MjData, actuators
     h = float(m.opt.timestep)
     acts = np.asarray(actuators, int)
     out = np.zeros(m.nu)
-    if np.any(np.asarray(m.actuator_dyntype)[acts] != mujoco.mjtDyn.mjDYN_NONE):
+    # (int(...) of the enums: numpy compares an array with a pybind11 enum element by element in Python)
+    if np.any(np.asarray(m.actuator_dyntype)[acts] != int(mujoco.mjtDyn.mjDYN_NONE)):
         raise ValueError("the analytic derivative needs actuators without activation dynamics (use 'fd')")
     gt = np.asarray(m.actuator_gaintype)[acts]
-    fixed = acts[gt == mujoco.mjtGain.mjGAIN_FIXED]
+    fixed = acts[gt == int(mujoco.mjtGain.mjGAIN_FIXED)]
     out[fixed] = np.asarray(m.actuator_gainprm)[fixed, 0]
-    other = acts[gt != mujoco.mjtGain.mjGAIN_FIXED]
+    other = acts[gt != int(mujoco.mjtGain.mjGAIN_FIXED)]
     vel_next = acc_map = None
     for k in other:
         gain, dgl, dgv = _gain_and_slopes(m, d, int(k))
@@ -451,13 +452,27 @@ def cholmod_available() -> bool:
     return True
 
 
+@dataclass
+class SymbolicCache:
+    """CHOLMOD's symbolic analysis (ordering and elimination tree) of the last sparsity pattern.
+
+    The metric's pattern changes only with the constraint rows in their quadratic zone, so most
+    refreshes reuse it and pay for the numeric factorisation alone."""
+
+    pattern: tuple[bytes, bytes] | None = None
+    factor: object = None
+    reused: int = 0
+
+
 def solve_spd(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, n: int, rhs: np.ndarray,
-              backend: str = "auto", timing: AnalyticTiming | None = None) -> np.ndarray:
+              backend: str = "auto", timing: AnalyticTiming | None = None,
+              symbolic: SymbolicCache | None = None) -> np.ndarray:
     """X = A^-1 rhs for the symmetric positive definite A given as triplets (duplicates summed).
 
     ``backend``: ``"cholmod"`` (supernodal Cholesky of ``cvxopt.cholmod``; ~5x faster here),
     ``"splu"`` (scipy's SuperLU, minimum degree on A'+A, no pivoting), or ``"auto"`` (CHOLMOD when
-    cvxopt is installed, else SuperLU).
+    cvxopt is installed, else SuperLU). ``symbolic``: reuse CHOLMOD's analysis while the pattern of
+    A is unchanged.
     """
     if backend not in FACTOR_BACKENDS:
         raise ValueError(f"factorisation backend must be one of {FACTOR_BACKENDS}, got {backend!r}")
@@ -473,7 +488,16 @@ def solve_spd(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, n: int, rhs:
         A = cvxopt.spmatrix(np.ascontiguousarray(vals[low], float), np.ascontiguousarray(rows[low], np.int64),
                             np.ascontiguousarray(cols[low], np.int64), (n, n))
         t1 = time.perf_counter()
-        F = chm.symbolic(A, uplo="L")
+        if symbolic is not None:
+            colptr, rowind, _ = A.CCS
+            key = (np.array(colptr).tobytes(), np.array(rowind).tobytes())
+            if symbolic.pattern != key:
+                symbolic.pattern, symbolic.factor = key, chm.symbolic(A, uplo="L")
+            else:
+                symbolic.reused += 1
+            F = symbolic.factor
+        else:
+            F = chm.symbolic(A, uplo="L")
         chm.numeric(A, F)
         t2 = time.perf_counter()
         X = cvxopt.matrix(np.asfortranarray(rhs))
@@ -511,7 +535,7 @@ class AnalyticTiming:
 
 
 def joint_space_map(model: mujoco.MjModel, data: mujoco.MjData, E: np.ndarray, backend: str = "auto",
-                    timing: AnalyticTiming | None = None) -> np.ndarray:
+                    timing: AnalyticTiming | None = None, symbolic: SymbolicCache | None = None) -> np.ndarray:
     """B = d qvel_{i+1} / d a (nv, nc) at a finished step in ``data`` (module docstring)."""
     m = model
     tic = time.perf_counter()
@@ -521,7 +545,7 @@ def joint_space_map(model: mujoco.MjModel, data: mujoco.MjData, E: np.ndarray, b
     rows, cols, vals = metric_triplets(m, data)
     if timing is not None:
         timing.assemble_s += time.perf_counter() - tic
-    return float(m.opt.timestep) * solve_spd(rows, cols, vals, m.nv, rhs, backend, timing)
+    return float(m.opt.timestep) * solve_spd(rows, cols, vals, m.nv, rhs, backend, timing, symbolic)
 
 
 @dataclass
@@ -547,6 +571,7 @@ class AnalyticLinearizer:
     _scratch: mujoco.MjData | None = field(default=None, init=False, repr=False)
     _B: np.ndarray | None = field(default=None, init=False, repr=False)
     _age: int = field(default=0, init=False, repr=False)
+    _symbolic: SymbolicCache = field(default_factory=SymbolicCache, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.reuse < 1:
@@ -557,7 +582,7 @@ class AnalyticLinearizer:
         self._scratch = mujoco.MjData(self.model)
         # fail early on models the analytic route does not cover
         acts = np.flatnonzero(np.any(self.controls.E != 0, axis=1))
-        if np.any(np.asarray(self.model.actuator_dyntype)[acts] != mujoco.mjtDyn.mjDYN_NONE):
+        if np.any(np.asarray(self.model.actuator_dyntype)[acts] != int(mujoco.mjtDyn.mjDYN_NONE)):
             raise ValueError("the analytic derivative needs actuators without activation dynamics (use 'fd')")
         if self.model.opt.integrator != mujoco.mjtIntegrator.mjINT_DISCRETE:
             raise ValueError("the analytic derivative needs integrator='discrete' (use derivative = 'fd')")
@@ -590,7 +615,7 @@ class AnalyticLinearizer:
         qvel0 = s.qvel.copy()
         t.base_s = time.perf_counter() - tic
         if refresh or self._B is None or self._age >= self.reuse:
-            self._B = joint_space_map(m, s, self.controls.E, self.backend, t)
+            self._B = joint_space_map(m, s, self.controls.E, self.backend, t, self._symbolic)
             self._age = 0
             t.refreshed = True
         self._age += 1
