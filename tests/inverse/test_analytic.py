@@ -21,9 +21,11 @@ from converter.inverse.controls import build_control_map
 from converter.inverse.linearize import (
     AnalyticLinearizer,
     FiniteDifferenceLinearizer,
+    SymbolicCache,
     _gain_and_slopes,
     cholmod_available,
     effective_metric,
+    joint_space_map,
     quadratic_rows,
 )
 
@@ -99,6 +101,25 @@ def test_reuse_keeps_the_slope_and_refreshes_every_k(synth):
     lin.invalidate()  # what the tracker does after a mispredicted step (reuse_tolerance)
     lin.linearize(work, a)
     assert lin.timing.refreshed
+
+
+@pytest.mark.skipif(not cholmod_available(), reason="cvxopt not installed")
+def test_symbolic_reuse_gives_the_same_map(synth):
+    m, controls, sites, d = synth
+    s = _copy(m, d)
+    s.ctrl[:] = controls.ctrl(np.full(controls.n, 0.3))
+    mujoco.mj_step(m, s)  # a finished step: metric terms and constraint rows
+    cache = SymbolicCache()
+    fresh = joint_space_map(m, s, controls.E, "cholmod")
+    first = joint_space_map(m, s, controls.E, "cholmod", symbolic=cache)
+    again = joint_space_map(m, s, controls.E, "cholmod", symbolic=cache)
+    assert cache.reused == 1
+    np.testing.assert_array_equal(first, fresh)
+    np.testing.assert_array_equal(again, fresh)
+    s.qpos[:] += 1e-4  # another state: other values, maybe another pattern (then a new analysis)
+    mujoco.mj_step(m, s)
+    np.testing.assert_allclose(joint_space_map(m, s, controls.E, "cholmod", symbolic=cache),
+                               joint_space_map(m, s, controls.E, "cholmod"), rtol=0, atol=1e-15)
 
 
 @pytest.fixture(scope="module")
