@@ -69,10 +69,11 @@ checked against the step's response to ``qfrc_applied`` in ``tests/inverse/test_
   error in the *slope* for speed (the position feedback removes what it leaves; measured in
   ``benchmarks/inverse.py``).
 
-Cost on jaw_hyoid_tongue (nv 2502; 22 controls) on the shared 2-core box (load 2-3): base point
-(``mj_copyData`` + ``mj_step2``) 20-60 ms, assembly 6-30 ms, factor 2-14 ms (CHOLMOD) or 17-45 ms
-(SuperLU), 22 solves 2-10 ms (CHOLMOD) or 8-35 ms (SuperLU); the finite differences below take
-0.5-1 s for the same map.
+Cost on jaw_hyoid_tongue (nv 2502; 22 controls) on the 2-core box (load < 1): base point
+(``mj_copyData`` + ``mj_step2``) 15-21 ms, assembly 9-13 ms, factor 4.5-6 ms (CHOLMOD; its symbolic
+analysis is reused while the metric's pattern, i.e. the set of active constraint rows, is unchanged:
+:class:`SymbolicCache`) or 17-45 ms (SuperLU), 22 solves 5-7 ms (CHOLMOD) or 8-35 ms (SuperLU); the
+finite differences below take 0.35-0.5 s for the same map (``benchmarks/inverse.py --compare``).
 
 :class:`FiniteDifferenceLinearizer` (``derivative = "fd"``)
 -----------------------------------------------------------
