@@ -1,32 +1,57 @@
-"""``frankmj export-mjcf``: write a model folder for the template (or, later, a registered subject)."""
+"""``frankmj export-mjcf``: write a model folder for a template preset or a subject."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from converter.errors import InputError
+
+
+def subject_toml(path: str | Path) -> Path:
+    """The subject description a ``--subject`` argument names: the file itself or ``DIR/subject.toml``."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "subject.toml"
+    if not p.is_file():
+        raise InputError(f"--subject {path}: no such subject.toml (give the file or the folder that holds it)")
+    return p
 
 
 def cmd_export(args: argparse.Namespace) -> int:
     import mujoco
 
     from converter.mjcf.export import load_model, write_model_folder
+    from converter.mjcf.writer import WriterOptions
     from converter.template import build_template
 
+    opts = WriterOptions() if args.timestep is None else WriterOptions(timestep=args.timestep)
     if args.subject:
-        raise InputError("--subject needs a registered subject folder; subject registration is not available yet")
-    folder = write_model_folder(build_template(args.template), args.out)
+        from converter.subject.pipeline import BuildOptions, build_subject
+
+        _, folder = build_subject(subject_toml(args.subject), args.out, BuildOptions(writer=opts))
+    else:
+        folder = write_model_folder(build_template(args.template), args.out, opts)
     m = load_model(folder)
     plain = mujoco.MjModel.from_xml_path(str(folder / "model.xml"))
-    print(f"wrote {folder}: nq {m.nq}, nv {m.nv}, nu {m.nu}, {m.ntendon} tendons, {m.nflex} flex "
+    print(f"wrote {folder}: nq {m.nq}, nv {m.nv}, nu {m.nu}, {m.ntendon} tendons, {m.nflex} flex, dt {m.opt.timestep:g} s "
           f"(reloaded from model.xml: nq {plain.nq}, nv {plain.nv}, nu {plain.nu})")
     return 0
+
+
+def add_timestep_option(p: argparse.ArgumentParser, what: str) -> None:
+    """The shared ``--timestep S`` option (seconds; checked by :func:`converter.mjcf.writer.check_timestep`)."""
+    p.add_argument("--timestep", type=float, metavar="S",
+                   help=f"{what} time step in seconds (default the model's, 0.005); larger is faster and less "
+                        "accurate: README, Speed")
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export-mjcf", help="write a MuJoCo model folder (model.xml, scene.xml, assets, model.json)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--template", default="frank", help="template preset: frank, jaw_hyoid_tongue, jaw_hyoid (default frank)")
-    g.add_argument("--subject", help="a subject folder (not available yet)")
+    g.add_argument("--subject", help="a subject: its subject.toml or the folder holding it (registers the template "
+                                     "to it first, as build-subject does)")
     p.add_argument("--out", required=True, help="output folder (replaced atomically)")
+    add_timestep_option(p, "the model's")
     p.set_defaults(func=cmd_export)

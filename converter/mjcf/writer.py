@@ -95,6 +95,29 @@ class WriterOptions:
     contacts: bool = True
     iterations: int | None = None
 
+    def __post_init__(self) -> None:
+        self.timestep = check_timestep(self.timestep)
+
+
+MAX_TIMESTEP = 0.05  # s: beyond this the discrete step's damping swamps the dynamics (0.75 mm at 20 ms)
+
+
+def check_timestep(dt: float, what: str = "timestep") -> float:
+    """``dt`` in seconds if it is a usable MuJoCo step for these models, else :class:`InputError`.
+
+    Up to :data:`MAX_TIMESTEP`; values above 1 s are taken for milliseconds by mistake and named so.
+    """
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be a number of seconds, got {dt!r}") from None
+    if not np.isfinite(dt) or dt <= 0:
+        raise InputError(f"{what} must be a positive number of seconds, got {dt}")
+    if dt > MAX_TIMESTEP:
+        hint = f" (is {dt:g} in milliseconds? frankmj uses seconds: {dt / 1000:g} s)" if dt >= 1 else ""
+        raise InputError(f"{what} {dt:g} s is larger than {MAX_TIMESTEP} s{hint}")
+    return dt
+
 
 @dataclass
 class ModelIndex:

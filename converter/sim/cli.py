@@ -25,17 +25,22 @@ def _progress(total: float):
 
 
 def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: str | Path,
-                 render: bool = True) -> dict:
+                 render: bool = True, timestep: float | None = None) -> dict:
     """Run one scenario headless and write ``trajectory.npz``, ``summary.json`` and end-posture PNGs.
 
     Without ``model_dir`` the scenario's template is exported to a temporary folder first.
+    ``timestep`` (s) overrides the model's time step for this run.
     """
+    from converter.mjcf.writer import check_timestep
+
     from converter.mjcf.export import load_index, load_model, write_model_folder
     from converter.sim.forward import ModelHandle, simulate, summary
     from converter.sim.render import render_state
     from converter.sim.scenario import compile_program, load_scenario
 
     scenario = load_scenario(scenario_path)
+    if timestep is not None:
+        timestep = check_timestep(timestep, "--timestep")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out} exists and is not a directory")
@@ -47,6 +52,8 @@ def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: s
         else:
             folder = Path(model_dir)
         handle = ModelHandle(load_model(folder), load_index(folder))
+    if timestep is not None:
+        handle.model.opt.timestep = timestep
     program = compile_program(scenario, handle.index, handle.actuator_id, handle.model.nu)
     update, bar = _progress(scenario.protocol.end)
     try:
@@ -61,6 +68,7 @@ def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: s
     if render:
         result["images"] = [str(p) for p in render_state(handle.model, traj.qpos[-1], out, "end")]
     result["scenario"] = scenario.name
+    result["timestep_s"] = float(handle.model.opt.timestep)
     result["model"] = str(model_dir) if model_dir else f"template {scenario.template} (exported to a temporary folder)"
     (out / "summary.json").write_text(json.dumps(result, indent=2), encoding="utf-8")
     return result
@@ -78,7 +86,7 @@ def print_summary(result: dict, out: str | Path) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    result = run_scenario(args.scenario, args.model, args.out, render=not args.no_render)
+    result = run_scenario(args.scenario, args.model, args.out, render=not args.no_render, timestep=args.timestep)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -93,4 +101,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-render", action="store_true", help="skip the end-posture PNGs")
+    from converter.mjcf.cli import add_timestep_option
+
+    add_timestep_option(p, "the simulation's")
     p.set_defaults(func=cmd_simulate)

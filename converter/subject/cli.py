@@ -11,9 +11,11 @@ from pathlib import Path
 
 
 def cmd_build_subject(args: argparse.Namespace) -> int:
+    from converter.mjcf.writer import WriterOptions
     from converter.subject.pipeline import BuildOptions, build_subject
 
-    result, folder = build_subject(args.subject, args.out, BuildOptions(settings=args.settings))
+    writer = None if args.timestep is None else WriterOptions(timestep=args.timestep)
+    result, folder = build_subject(args.subject, args.out, BuildOptions(settings=args.settings, writer=writer))
     summary = result.summary(str(folder / "model.xml"))
     stable = None
     if args.simulate:
@@ -48,4 +50,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--settings", choices=("fast", "standard"), help="registration settings (default: the subject's, else standard)")
     p.add_argument("--simulate", metavar="SCENARIO", help="also run a scenario on the subject model (e.g. scenarios/vowel_a.toml)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    from converter.mjcf.cli import add_timestep_option
+
+    add_timestep_option(p, "the model's")
     p.set_defaults(func=cmd_build_subject)

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from converter.errors import InputError
+from converter.mjcf.writer import WriterOptions
 from converter.quality import mesh_quality
 from converter.registration import (
     Component,
@@ -162,12 +163,14 @@ within a minute on two cores; ``fast`` is coarser and shorter (tests, previews).
 @dataclass(frozen=True)
 class BuildOptions:
     """``settings`` overrides the subject's preset; ``template`` a prebuilt template (tests);
-    ``groups`` overrides the subgroups; ``stop_mm`` the early-stop mean distance (mm)."""
+    ``groups`` overrides the subgroups; ``stop_mm`` the early-stop mean distance (mm); ``writer``
+    the MJCF writer's options."""
 
     settings: str | None = None
     template: Template | None = None
     groups: tuple[GroupSpec, ...] | None = None
     stop_mm: float | None = None
+    writer: WriterOptions | None = None  # MJCF writer options (time step, ...); None = the defaults
 
 
 @dataclass
@@ -642,7 +645,7 @@ def build_subject(toml: str | Path, out: str | Path, options: BuildOptions | Non
         from converter.mjcf.export import write_model_folder
 
         t0 = time.perf_counter()
-        folder = write_model_folder(result.model, staging / "model")
+        folder = write_model_folder(result.model, staging / "model", options.writer if options else None)
         result.timings["export"] = time.perf_counter() - t0
         if report:
             from converter.subject.report import write_report

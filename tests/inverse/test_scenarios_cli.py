@@ -125,6 +125,15 @@ def test_track_cli_forward_then_file(tmp_path, jaw_hyoid_folder, capsys):
     assert main(["track", str(scn2), "--model", str(jaw_hyoid_folder), "--out", str(out2), "--json"]) == 0
     res2 = json.loads(capsys.readouterr().out)
     assert abs(res2["mean_error_mm"] - res["mean_error_mm"]) < 1e-6
+    # the same file tracked at twice the model's time step: the targets are interpolated in time
+    out3 = tmp_path / "out3"
+    dt = 2 * res2["timestep_s"]
+    assert main(["track", str(scn2), "--model", str(jaw_hyoid_folder), "--out", str(out3), "--json",
+                 "--timestep", str(dt)]) == 0
+    res3 = json.loads(capsys.readouterr().out)
+    assert res3["timestep_s"] == dt and res3["mean_error_mm"] < 0.3
+    t = np.loadtxt(out3 / "activations.csv", delimiter=",", skiprows=1)[:, 0]
+    assert np.allclose(np.diff(t), dt)
 
 
 def test_track_cli_reports_user_errors(tmp_path, jaw_hyoid_folder, capsys):

@@ -130,3 +130,18 @@ def test_cli_build_subject_json(tmp_path, capsys, jaw_hyoid_parts):
 
     assert load_model(out).nu > 0
     assert [p.name for p in out.parent.iterdir() if p.name.startswith(".model")] == []
+
+
+def test_export_mjcf_subject_folder_with_timestep(tmp_path, capsys, jaw_hyoid_parts):
+    """``export-mjcf --subject DIR`` registers the template to DIR/subject.toml (as build-subject does)
+    and writes the model with the writer options given (here the time step)."""
+    from converter.cli import main
+    from converter.mjcf.export import load_model
+
+    syn = make_synthetic_subject(jaw_hyoid_parts, tmp_path / "subj", organs=("hyoid",), seed=6, amplitude=0.001)
+    assert syn.toml.name == "subject.toml"  # (settings "fast": the synthetic subject's default)
+    out = tmp_path / "m"
+    rc = main(["export-mjcf", "--subject", str(syn.toml.parent), "--timestep", "0.01", "--out", str(out)])
+    assert rc == 0 and "dt 0.01 s" in capsys.readouterr().out
+    assert load_model(out).opt.timestep == 0.01
+    assert (out / "report" / "table_3_5_registration.csv").is_file()
