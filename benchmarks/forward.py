@@ -11,9 +11,11 @@ percentile step time, the real-time factor and the process's peak resident memor
 template in its own process (the default) so the memory figure is per model.
 
 ``--sweep`` instead runs /a/ on jaw_hyoid_tongue at several timesteps, with and without the
-constraint stage (TMJ guide equality, joint limits, tongue-bone contacts), and prints the cost, the
-real-time factor, the share of MuJoCo's constraint stage and the end-posture node error against a
-dt = 2 ms reference run: the accuracy each speed setting costs.
+constraint stage (TMJ guide equality, joint limits, tongue-bone contacts), and with MuJoCo's default
+solver iteration cap (100) beside the exported models' cap (``converter.mjcf.writer.NEWTON_ITERATIONS``),
+and prints the cost, the real-time factor, the share of MuJoCo's constraint stage and the end-posture
+node error against a dt = 2 ms reference run: the accuracy each speed setting costs. The rows run
+interleaved, three rounds, best median (the machine's speed drifts over minutes).
 """
 
 from __future__ import annotations
