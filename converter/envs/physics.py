@@ -81,9 +81,9 @@ class Physics(dm_mujoco.Physics):
         """
         model = load_compiled(folder, source)
         if timestep is not None:
-            if not timestep > 0:
-                raise InputError(f"physics time step must be > 0 s, not {timestep}")
-            model.opt.timestep = float(timestep)
+            from converter.mjcf.writer import check_timestep
+
+            model.opt.timestep = check_timestep(timestep, "physics time step")
         return cls.from_model(wrapper.MjModel(model))
 
     @contextlib.contextmanager

@@ -183,6 +183,8 @@ def test_user_errors(jaw_hyoid_dir, tmp_path, jaw_opening_track):
         envs.load(jaw_hyoid_dir, "posture", {"markers": ["nosetip"]})
     with pytest.raises(InputError, match="tongue"):
         envs.load(jaw_hyoid_dir, "protrude")
+    with pytest.raises(InputError, match="physics time step.*milliseconds"):
+        envs.load(jaw_hyoid_dir, "posture", {}, {"physics_timestep": 5})
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
     with pytest.raises(InputError, match="not a .npz"):
