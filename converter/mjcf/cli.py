@@ -19,9 +19,7 @@ def subject_toml(path: str | Path) -> Path:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    import mujoco
-
-    from converter.mjcf.export import load_model, write_model_folder
+    from converter.mjcf.export import load_index, load_model, write_model_folder
     from converter.mjcf.writer import WriterOptions
     from converter.template import build_template
 
@@ -33,9 +31,10 @@ def cmd_export(args: argparse.Namespace) -> int:
     else:
         folder = write_model_folder(build_template(args.template), args.out, opts)
     m = load_model(folder)
-    plain = mujoco.MjModel.from_xml_path(str(folder / "model.xml"))
+    # the export compiled model.xml once already (a minute or two for the full template): report that
+    plain = load_index(folder).get("xml_reload_check") or {}
     print(f"wrote {folder}: nq {m.nq}, nv {m.nv}, nu {m.nu}, {m.ntendon} tendons, {m.nflex} flex, dt {m.opt.timestep:g} s "
-          f"(reloaded from model.xml: nq {plain.nq}, nv {plain.nv}, nu {plain.nu})")
+          f"(reloaded from model.xml: nq {plain.get('nq')}, nv {plain.get('nv')}, nu {plain.get('nu')})")
     return 0
 
 

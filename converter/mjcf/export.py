@@ -124,16 +124,18 @@ def _write(template: Template, folder: Path, opts: WriterOptions) -> None:
     xml = spec.to_xml()
     (folder / "model.xml").write_text(xml, encoding="utf-8")
     (folder / "scene.xml").write_text(SCENE_TEMPLATE.read_text(encoding="utf-8"), encoding="utf-8")
+    check = mujoco.MjModel.from_xml_path(str(folder / "model.xml"))  # (the full template: ~100 s)
+    reloaded = {"nq": check.nq, "nv": check.nv, "nu": check.nu}
+    if tuple(reloaded.values()) != (model.nq, model.nv, model.nu):
+        raise RuntimeError("exported model.xml does not reload with the same nq, nv, nu")
     meta = {"frankmj_version": __version__, "template": template.name, "nq": model.nq, "nv": model.nv,
             "nu": model.nu, "timestep": model.opt.timestep,
             "binary": {"file": "model.mjb", "mujoco_version": mujoco.__version__,
                        "model_xml_sha256": hashlib.sha256(xml.encode("utf-8")).hexdigest()},
+            "xml_reload_check": reloaded,  # MjModel.from_xml_path(model.xml) at export time
             **index.to_dict()}
     (folder / "model.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
     (folder / "README.md").write_text(_readme(template, index, model), encoding="utf-8")
-    check = mujoco.MjModel.from_xml_path(str(folder / "model.xml"))
-    if (check.nq, check.nv, check.nu) != (model.nq, model.nv, model.nu):
-        raise RuntimeError("exported model.xml does not reload with the same nq, nv, nu")
 
 
 def load_index(folder: str | Path) -> dict:

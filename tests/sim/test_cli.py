@@ -69,9 +69,12 @@ def test_simulate_rejects_a_millisecond_timestep_and_writes_nothing(jht_folder, 
 
 def test_export_timestep(tmp_path, capsys):
     rc = main(["export-mjcf", "--template", "jaw_hyoid", "--timestep", "0.01", "--out", str(tmp_path / "jh")])
-    assert rc == 0 and "dt 0.01 s" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert rc == 0 and "dt 0.01 s" in text
     m = mujoco.MjModel.from_xml_path(str(tmp_path / "jh" / "model.xml"))
     assert m.opt.timestep == 0.01
+    # the reload counts printed are those of the export's own from_xml_path check
+    assert f"(reloaded from model.xml: nq {m.nq}, nv {m.nv}, nu {m.nu})" in text
 
 
 def test_export_subject_path_errors(tmp_path, capsys):
