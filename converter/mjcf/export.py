@@ -95,17 +95,25 @@ def write_model_folder(template: Template, out_dir: str | Path, opts: WriterOpti
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
     try:
         _write(template, tmp, opts or WriterOptions())
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
-            out_dir.rename(old)
-            tmp.rename(out_dir)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(out_dir)
+        replace_folder(tmp, out_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out_dir
+
+
+def replace_folder(staged: Path, out: Path) -> None:
+    """Put the finished folder ``staged`` at ``out`` (a sibling), replacing any existing ``out``.
+
+    Two renames on one file system: a reader sees the old folder or the new one, never a mix, and a
+    failure before this call leaves ``out`` untouched."""
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        out.rename(old)
+        staged.rename(out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        staged.rename(out)
 
 
 def _write(template: Template, folder: Path, opts: WriterOptions) -> None:

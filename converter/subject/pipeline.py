@@ -29,7 +29,6 @@ described at :class:`Settings`.
 
 from __future__ import annotations
 
-import os
 import shutil
 import tempfile
 import time
@@ -642,7 +641,7 @@ def build_subject(toml: str | Path, out: str | Path, options: BuildOptions | Non
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.build-", dir=out.parent))
     try:
-        from converter.mjcf.export import write_model_folder
+        from converter.mjcf.export import replace_folder, write_model_folder
 
         t0 = time.perf_counter()
         folder = write_model_folder(result.model, staging / "model", options.writer if options else None)
@@ -653,13 +652,7 @@ def build_subject(toml: str | Path, out: str | Path, options: BuildOptions | Non
             t0 = time.perf_counter()
             write_report(result, folder / "report")
             result.timings["report"] = time.perf_counter() - t0
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            out.rename(old)
-            folder.rename(out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            folder.rename(out)
+        replace_folder(folder, out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return result, out
