@@ -144,7 +144,7 @@ def principal_frame(points: FloatArray) -> tuple[FloatArray, FloatArray]:
     return c, axes
 
 
-def _proper_axis_maps(variances: FloatArray | None = None, tie_ratio: float = 1.25) -> list[FloatArray]:
+def proper_axis_maps(variances: FloatArray | None = None, tie_ratio: float = 1.25) -> list[FloatArray]:
     """Proper rotations permuting and flipping coordinate axes.
 
     Without ``variances``: all 24. With the principal variances (decreasing) of both point sets:
@@ -189,7 +189,7 @@ def align_principal_axes(
 
     Candidate axis assignments between the principal frames (sizes matched by RMS radius):
     ``"pca"`` - the 4 sign flips, plus swaps of axes PCA cannot order (see
-    :func:`_proper_axis_maps`); ``"all"`` - all 24. Each candidate is refined by a short, trimmed
+    :func:`proper_axis_maps`); ``"all"`` - all 24. Each candidate is refined by a short, trimmed
     (``trim``), scaled ICP of ``samples`` source points and scored by the symmetric trimmed RMS
     (source to target plus target samples to the moved source); the best is refined fully.
     """
@@ -201,9 +201,9 @@ def align_principal_axes(
     sub = source[rng.choice(len(source), min(len(source), samples), replace=False)]
     tsub = target.vertices[rng.choice(len(target.vertices), min(len(target.vertices), samples), replace=False)]
     if candidates == "all":
-        maps = _proper_axis_maps()
+        maps = proper_axis_maps()
     else:
-        maps = _proper_axis_maps(np.stack([_principal_variances(source), _principal_variances(target.vertices)]))
+        maps = proper_axis_maps(np.stack([_principal_variances(source), _principal_variances(target.vertices)]))
     best: tuple[float, Similarity] | None = None
     for m in maps:
         rot = axt @ m @ axs.T

@@ -18,7 +18,6 @@ with its scale removed about the template centroid, and the template starts scal
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,7 +26,7 @@ from converter.errors import InputError
 from scipy.spatial import cKDTree
 
 from converter.registration.proximity import TriangleMeshIndex, boundary_vertices
-from converter.registration.rigid import Similarity, fit_similarity, principal_frame
+from converter.registration.rigid import Similarity, fit_similarity, principal_frame, proper_axis_maps
 from converter.subject.manifest import UNITS, OrganInput
 from converter.subject.parts import PartGeometry, area_radius, compact, surface_samples
 
@@ -220,17 +219,6 @@ def _rigid_at_scale(src: FloatArray, dst: FloatArray, scale: float) -> Similarit
     return Similarity(fit.rotation, fit.translation, scale)
 
 
-def _axis_maps() -> list[FloatArray]:
-    out = []
-    for perm in itertools.permutations(range(3)):
-        for signs in itertools.product((1.0, -1.0), repeat=3):
-            m = np.zeros((3, 3))
-            m[np.arange(3), perm] = signs
-            if np.linalg.det(m) > 0:
-                out.append(m)
-    return out
-
-
 def reference_organ(organs: dict[str, OrganInput]) -> str:
     """The organ that anchors the alignment: first of :data:`REFERENCE_ORDER` with complete
     geometry, else the first present in that order."""
@@ -254,7 +242,7 @@ def align_subject(organs: dict[str, OrganInput], parts: dict[str, PartGeometry],
     fit_scale = any(o.geometry == "complete" for o in organs.values())
     s0 = float(rt / rs) if fit_scale else 1.0  # partial organs only: their size says little; keep the subject's
     inits = [Similarity(np.eye(3), ct - s0 * cs, s0)]
-    inits += [Similarity(axt @ m @ axs.T, ct - s0 * cs @ (axt @ m @ axs.T).T, s0) for m in _axis_maps()]
+    inits += [Similarity(axt @ m @ axs.T, ct - s0 * cs @ (axt @ m @ axs.T).T, s0) for m in proper_axis_maps()]
     screened = sorted((symmetric_icp(init, [r], SCREEN_ITERATIONS, fit_scale=fit_scale)[::-1] for init in inits), key=lambda st: st[0])
     best: tuple[float, Similarity] | None = None
     for _, init in screened[:SCREEN_KEEP]:

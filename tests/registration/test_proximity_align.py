@@ -6,7 +6,7 @@ from converter.registration.meshes import Component, TriangleSurface
 from converter.registration.pipeline import establish_pairs
 from converter.registration.establishment import EstablishmentConfig
 from converter.registration.proximity import TriangleMeshIndex
-from converter.registration.rigid import Similarity, _proper_axis_maps, align_principal_axes
+from converter.registration.rigid import Similarity, proper_axis_maps, align_principal_axes
 from converter.registration.shapes import box_surface, sphere_surface
 
 
@@ -38,9 +38,9 @@ def test_pca_sign_search_recovers_a_similarity():
 
 
 def test_axis_maps_counts():
-    assert len(_proper_axis_maps()) == 24
-    assert len(_proper_axis_maps(np.array([[3.0, 2.0, 1.0], [3.0, 2.0, 1.0]]))) == 4
-    assert len(_proper_axis_maps(np.array([[3.0, 2.0, 1.9], [3.0, 2.0, 1.0]]))) == 8
+    assert len(proper_axis_maps()) == 24
+    assert len(proper_axis_maps(np.array([[3.0, 2.0, 1.0], [3.0, 2.0, 1.0]]))) == 4
+    assert len(proper_axis_maps(np.array([[3.0, 2.0, 1.9], [3.0, 2.0, 1.0]]))) == 8
 
 
 def test_established_targets_lie_on_the_target():
