@@ -20,12 +20,12 @@ Unknown names that are not declared ``absent`` are an error (a typo must not be 
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from converter.config import read_toml
 from converter.errors import InputError
 
 
@@ -59,12 +59,7 @@ class Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: scenario file not found")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "scenario")
     head = data.get("scenario", {})
     proto = data.get("protocol", {})
     try:

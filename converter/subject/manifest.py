@@ -34,12 +34,12 @@ file and the problem. Coordinates stay in the file's units here; :mod:`.alignmen
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from converter.config import read_toml
 from converter.errors import FrankmjError, InputError
 
 FloatArray = np.ndarray
@@ -346,12 +346,7 @@ def _groups(raw: object, toml: Path) -> tuple[GroupSpec, ...]:
 def load_subject(path: str | Path) -> SubjectInput:
     """Parse and validate a ``subject.toml`` (organ meshes are read and checked here)."""
     toml = Path(path)
-    if not toml.is_file():
-        raise InputError(f"{toml}: subject file not found")
-    try:
-        data = tomllib.loads(toml.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise _err(toml, f"not valid TOML: {exc}") from None
+    data = read_toml(toml, "subject")
     base = toml.resolve().parent
     unknown = set(data) - {"subject", "organs", "landmarks", "alignment", "registration"}
     if unknown:
