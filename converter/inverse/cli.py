@@ -8,6 +8,7 @@ import tempfile
 from pathlib import Path
 
 from converter.errors import InputError
+from converter.mjcf.cli import add_timestep_option
 
 
 def cmd_track(args: argparse.Namespace) -> int:
@@ -16,9 +17,8 @@ def cmd_track(args: argparse.Namespace) -> int:
     from converter.inverse.run import run_inverse, write_outputs
     from converter.inverse.scenario import load_inverse_scenario
     from converter.mjcf.export import load_index, load_model, write_model_folder
-    from converter.sim.forward import ModelHandle
-
     from converter.mjcf.writer import check_timestep
+    from converter.sim.forward import ModelHandle
 
     scn = load_inverse_scenario(args.scenario)
     timestep = None if args.timestep is None else check_timestep(args.timestep, "--timestep")
@@ -76,7 +76,5 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", help="model folder written by export-mjcf (default: export the scenario's template)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    from converter.mjcf.cli import add_timestep_option
-
     add_timestep_option(p, "the tracking's (and the forward target run's)")
     p.set_defaults(func=cmd_track)

@@ -9,6 +9,7 @@ import tempfile
 from pathlib import Path
 
 from converter.errors import InputError
+from converter.mjcf.cli import add_timestep_option
 
 
 def _progress(total: float):
@@ -31,9 +32,8 @@ def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: s
     Without ``model_dir`` the scenario's template is exported to a temporary folder first.
     ``timestep`` (s) overrides the model's time step for this run.
     """
-    from converter.mjcf.writer import check_timestep
-
     from converter.mjcf.export import load_index, load_model, write_model_folder
+    from converter.mjcf.writer import check_timestep
     from converter.sim.forward import ModelHandle, simulate, summary
     from converter.sim.render import render_state
     from converter.sim.scenario import compile_program, load_scenario
@@ -101,7 +101,5 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-render", action="store_true", help="skip the end-posture PNGs")
-    from converter.mjcf.cli import add_timestep_option
-
     add_timestep_option(p, "the simulation's")
     p.set_defaults(func=cmd_simulate)

@@ -9,6 +9,8 @@ import argparse
 import json
 from pathlib import Path
 
+from converter.mjcf.cli import add_timestep_option
+
 
 def cmd_build_subject(args: argparse.Namespace) -> int:
     from converter.mjcf.writer import WriterOptions
@@ -50,7 +52,5 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--settings", choices=("fast", "standard"), help="registration settings (default: the subject's, else standard)")
     p.add_argument("--simulate", metavar="SCENARIO", help="also run a scenario on the subject model (e.g. scenarios/vowel_a.toml)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    from converter.mjcf.cli import add_timestep_option
-
     add_timestep_option(p, "the model's")
     p.set_defaults(func=cmd_build_subject)
