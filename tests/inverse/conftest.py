@@ -162,3 +162,43 @@ def forward_targets(m: mujoco.MjModel, controls: ControlMap, program, site_ids, 
 def programs():
     """The random-program helpers: random_program(...) and forward_targets(...)."""
     return SimpleNamespace(random_program=random_program, forward_targets=forward_targets)
+
+
+def copy_data(m: mujoco.MjModel, d: mujoco.MjData) -> mujoco.MjData:
+    e = mujoco.MjData(m)
+    mujoco.mj_copyData(e, m, d)
+    return e
+
+
+def real_next(m: mujoco.MjModel, d: mujoco.MjData, controls: ControlMap, a, qfrc=None) -> np.ndarray:
+    """Next qvel of a real mj_step from d's state with activations ``a`` (and ``qfrc_applied``)."""
+    e = copy_data(m, d)
+    e.ctrl[:] = controls.ctrl(a)
+    if qfrc is not None:
+        e.qfrc_applied[:] = qfrc
+    mujoco.mj_step(m, e)
+    return e.qvel.copy()
+
+
+def relative_error(pred, real, base) -> float:
+    """|pred - real| relative to the change |real - base|."""
+    return float(np.linalg.norm(pred - real) / max(np.linalg.norm(real - base), 1e-300))
+
+
+def worst_random_error(amap, J, m, d, controls: ControlMap, rng: np.random.Generator, n: int = 10) -> float:
+    """Worst relative error of ``amap``'s marker and joint velocity predictions against real steps
+    for ``n`` random activation vectors in [0, 1] (``J``: the site Jacobians of the map)."""
+    worst = 0.0
+    for _ in range(n):
+        a = rng.uniform(0, 1, controls.n)
+        q = real_next(m, d, controls, a)
+        worst = max(worst, relative_error(amap.predict(a), J @ q, amap.v0),
+                    relative_error(amap.predict_qvel(a), q, amap.qvel0))
+    return worst
+
+
+@pytest.fixture(scope="session")
+def steps():
+    """The real-step helpers of the affine-map tests: copy_data, real_next, relative_error, worst_random_error."""
+    return SimpleNamespace(copy_data=copy_data, real_next=real_next, relative_error=relative_error,
+                           worst_random_error=worst_random_error)

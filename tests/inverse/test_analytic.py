@@ -33,57 +33,33 @@ BACKENDS = ["splu", pytest.param("cholmod", marks=pytest.mark.skipif(not cholmod
                                                                       reason="cvxopt not installed"))]
 
 
-def _copy(m, d):
-    e = mujoco.MjData(m)
-    mujoco.mj_copyData(e, m, d)
-    return e
-
-
-def _real_next(m, d, controls, a, qfrc=None) -> np.ndarray:
-    e = _copy(m, d)
-    e.ctrl[:] = controls.ctrl(a)
-    if qfrc is not None:
-        e.qfrc_applied[:] = qfrc
-    mujoco.mj_step(m, e)
-    return e.qvel.copy()
-
-
-def _rel(pred, real, base) -> float:
-    return float(np.linalg.norm(pred - real) / max(np.linalg.norm(real - base), 1e-300))
-
-
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_fixed_gain_map_predicts_real_steps_for_random_activations(synth, backend):
+def test_fixed_gain_map_predicts_real_steps_for_random_activations(synth, backend, steps):
     m, controls, sites, d = synth
     lin = AnalyticLinearizer(m, sites, controls, backend=backend)
-    work = _copy(m, d)
+    work = steps.copy_data(m, d)
     rng = np.random.default_rng(4)
     amap = lin.linearize(work, rng.uniform(0, 1, controls.n))
     assert work.time == d.time and np.array_equal(work.qpos, d.qpos)  # not advanced
-    J = lin.last_jacobian
-    worst = 0.0
-    for _ in range(10):
-        a = rng.uniform(0, 1, controls.n)
-        q = _real_next(m, d, controls, a)
-        worst = max(worst, _rel(amap.predict(a), J @ q, amap.v0), _rel(amap.predict_qvel(a), q, amap.qvel0))
+    worst = steps.worst_random_error(amap, lin.last_jacobian, m, d, controls, rng)
     print(f"synthetic flex, analytic ({backend}): worst relative error {worst:.1e}")
     assert worst < 1e-6, worst
 
 
-def test_analytic_equals_finite_differences_and_base_point_is_the_real_step(synth):
+def test_analytic_equals_finite_differences_and_base_point_is_the_real_step(synth, steps):
     m, controls, sites, d = synth
     a0 = np.full(controls.n, 0.4)
-    an = AnalyticLinearizer(m, sites, controls).linearize(_copy(m, d), a0)
-    fd = FiniteDifferenceLinearizer(m, sites, controls, delta=0.1).linearize(_copy(m, d), a0)
+    an = AnalyticLinearizer(m, sites, controls).linearize(steps.copy_data(m, d), a0)
+    fd = FiniteDifferenceLinearizer(m, sites, controls, delta=0.1).linearize(steps.copy_data(m, d), a0)
     np.testing.assert_array_equal(an.qvel0, fd.qvel0)
-    np.testing.assert_allclose(an.qvel0, _real_next(m, d, controls, a0), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(an.qvel0, steps.real_next(m, d, controls, a0), rtol=0, atol=1e-14)
     assert np.linalg.norm(an.B - fd.B) / np.linalg.norm(fd.B) < 1e-8
 
 
-def test_reuse_keeps_the_slope_and_refreshes_every_k(synth):
+def test_reuse_keeps_the_slope_and_refreshes_every_k(synth, steps):
     m, controls, sites, d = synth
     lin = AnalyticLinearizer(m, sites, controls, reuse=3)
-    work = _copy(m, d)
+    work = steps.copy_data(m, d)
     a = np.full(controls.n, 0.2)
     refreshed, Bs = [], []
     for _ in range(5):
@@ -91,7 +67,7 @@ def test_reuse_keeps_the_slope_and_refreshes_every_k(synth):
         refreshed.append(lin.timing.refreshed)
         Bs.append(amap.B)
         # the base point is the real step of this state every time
-        np.testing.assert_allclose(amap.qvel0, _real_next(m, work, controls, a), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(amap.qvel0, steps.real_next(m, work, controls, a), rtol=0, atol=1e-14)
         work.ctrl[:] = controls.ctrl(a)
         mujoco.mj_step2(m, work)
     assert refreshed == [True, False, False, True, False]
@@ -104,9 +80,9 @@ def test_reuse_keeps_the_slope_and_refreshes_every_k(synth):
 
 
 @pytest.mark.skipif(not cholmod_available(), reason="cvxopt not installed")
-def test_symbolic_reuse_gives_the_same_map(synth):
+def test_symbolic_reuse_gives_the_same_map(synth, steps):
     m, controls, sites, d = synth
-    s = _copy(m, d)
+    s = steps.copy_data(m, d)
     s.ctrl[:] = controls.ctrl(np.full(controls.n, 0.3))
     mujoco.mj_step(m, s)  # a finished step: metric terms and constraint rows
     cache = SymbolicCache()
@@ -137,28 +113,28 @@ def jaw(jaw_hyoid_handle):
     return m, controls, sites, d, a_open
 
 
-def test_metric_is_the_step_response_to_applied_forces(jaw):
+def test_metric_is_the_step_response_to_applied_forces(jaw, steps):
     """h A^-1 = d qvel_next / d qfrc_applied (finite differences over all 9 dofs), with the active set
     decided from the solution (the jaw's limit row carries force)."""
     m, controls, sites, d, a0 = jaw
     lin = AnalyticLinearizer(m, sites, controls)
-    lin.linearize(_copy(m, d), a0)
+    lin.linearize(steps.copy_data(m, d), a0)
     s = lin._scratch
     A = effective_metric(m, s).toarray()
     assert len(quadratic_rows(m, s)) == 2
-    base = _real_next(m, d, controls, a0)
-    G = np.column_stack([(_real_next(m, d, controls, a0, 1e-4 * np.eye(m.nv)[i]) - base) / 1e-4
+    base = steps.real_next(m, d, controls, a0)
+    G = np.column_stack([(steps.real_next(m, d, controls, a0, 1e-4 * np.eye(m.nv)[i]) - base) / 1e-4
                          for i in range(m.nv)])
     rel = np.linalg.norm(m.opt.timestep * np.linalg.inv(A) - G) / np.linalg.norm(G)
     assert rel < 1e-8, rel
 
 
-def test_peck_slopes_match_mujoco_metric_terms(jaw):
+def test_peck_slopes_match_mujoco_metric_terms(jaw, steps):
     """u * max(0, -d gain / d length) from mju_muscleGain equals the stiffness MuJoCo put in the metric."""
     m, controls, sites, d, a0 = jaw
     rng = np.random.default_rng(0)
     lin = AnalyticLinearizer(m, sites, controls)
-    lin.linearize(_copy(m, d), np.clip(a0 + rng.uniform(0, 0.2, controls.n), 0, 1))
+    lin.linearize(steps.copy_data(m, d), np.clip(a0 + rng.uniform(0, 0.2, controls.n), 0, 1))
     s = lin._scratch
     assert s.nefmA > 0
     h = m.opt.timestep
@@ -168,17 +144,17 @@ def test_peck_slopes_match_mujoco_metric_terms(jaw):
         assert max(0.0, -s.ctrl[k] * dgl) == pytest.approx(s.efm_ak[t] / h, rel=1e-5, abs=1e-9)
 
 
-def test_peck_tangent_against_centred_differences(jaw):
+def test_peck_tangent_against_centred_differences(jaw, steps):
     m, controls, sites, d, a_open = jaw
     rng = np.random.default_rng(0)
     for a0 in (a_open, np.clip(a_open + rng.uniform(0, 0.2, controls.n), 0, 1)):
-        an = AnalyticLinearizer(m, sites, controls).linearize(_copy(m, d), a0)
+        an = AnalyticLinearizer(m, sites, controls).linearize(steps.copy_data(m, d), a0)
         eps = 1e-5
         cols = []
         for j in range(controls.n):
             e = eps * np.eye(controls.n)[j]
             lo = a0 - e if a0[j] >= eps else a0
-            cols.append((_real_next(m, d, controls, a0 + e) - _real_next(m, d, controls, lo)) / (a0[j] + eps - lo[j]))
+            cols.append((steps.real_next(m, d, controls, a0 + e) - steps.real_next(m, d, controls, lo)) / (a0[j] + eps - lo[j]))
         Bc = np.column_stack(cols)
         rel = np.linalg.norm(an.B - Bc) / np.linalg.norm(Bc)
         col = np.linalg.norm(an.B - Bc, axis=0) / np.linalg.norm(Bc, axis=0)

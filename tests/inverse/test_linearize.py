@@ -25,21 +25,8 @@ def _warm(m: mujoco.MjModel, ctrl_fn, steps: int) -> mujoco.MjData:
     return d
 
 
-def _real_next(m, d, controls, a) -> tuple[np.ndarray, np.ndarray]:
-    """(next qvel, next marker velocity J(q_i) qvel_next) of a real mj_step from d's state."""
-    e = mujoco.MjData(m)
-    mujoco.mj_copyData(e, m, d)
-    e.ctrl[:] = controls.ctrl(a)
-    mujoco.mj_step(m, e)
-    return e.qvel.copy()
-
-
-def _rel(pred, real, base) -> float:
-    return float(np.linalg.norm(pred - real) / max(np.linalg.norm(real - base), 1e-300))
-
-
 @pytest.mark.parametrize("delta", [1e-3, 0.2])
-def test_constant_force_map_is_affine_for_random_activations(synth, delta):
+def test_constant_force_map_is_affine_for_random_activations(synth, delta, steps):
     m, controls, sites, d = synth
     lin = FiniteDifferenceLinearizer(m, sites, controls, delta=delta)
     work = mujoco.MjData(m)
@@ -47,16 +34,11 @@ def test_constant_force_map_is_affine_for_random_activations(synth, delta):
     rng = np.random.default_rng(1)
     a0 = rng.uniform(0, 1, controls.n)
     amap = lin.linearize(work, a0)
-    J = lin.last_jacobian
-    worst = 0.0
-    for _ in range(10):
-        a = rng.uniform(0, 1, controls.n)
-        q = _real_next(m, d, controls, a)
-        worst = max(worst, _rel(amap.predict(a), J @ q, amap.v0), _rel(amap.predict_qvel(a), q, amap.qvel0))
+    worst = steps.worst_random_error(amap, lin.last_jacobian, m, d, controls, rng)
     assert worst < 1e-6, worst
 
 
-def test_linearizer_does_not_advance_and_base_point_is_the_real_step(synth):
+def test_linearizer_does_not_advance_and_base_point_is_the_real_step(synth, steps):
     m, controls, sites, d = synth
     lin = FiniteDifferenceLinearizer(m, sites, controls, delta=0.05)
     work = mujoco.MjData(m)
@@ -64,7 +46,7 @@ def test_linearizer_does_not_advance_and_base_point_is_the_real_step(synth):
     a0 = np.full(controls.n, 0.4)
     amap = lin.linearize(work, a0)
     assert work.time == d.time and np.array_equal(work.qpos, d.qpos)
-    np.testing.assert_allclose(amap.qvel0, _real_next(m, d, controls, a0), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(amap.qvel0, steps.real_next(m, d, controls, a0), rtol=0, atol=1e-14)
     # finishing the step on the linearised data equals a plain mj_step
     work.ctrl[:] = controls.ctrl(a0)
     mujoco.mj_step2(m, work)
@@ -84,7 +66,7 @@ def test_threads_give_the_same_map(synth):
     np.testing.assert_array_equal(maps[0].H, maps[1].H)
 
 
-def test_bound_side_secant_stays_inside_the_box(synth):
+def test_bound_side_secant_stays_inside_the_box(synth, steps):
     """A control at 1 is differenced downwards (no clamping), and the map is still exact."""
     m, controls, sites, d = synth
     lin = FiniteDifferenceLinearizer(m, sites, controls, delta=0.3)
@@ -93,8 +75,8 @@ def test_bound_side_secant_stays_inside_the_box(synth):
     a0 = np.array([1.0, 0.0, 0.9, 0.5])
     amap = lin.linearize(work, a0)
     a = np.array([0.2, 0.7, 0.1, 1.0])
-    q = _real_next(m, d, controls, a)
-    assert _rel(amap.predict_qvel(a), q, amap.qvel0) < 1e-6
+    q = steps.real_next(m, d, controls, a)
+    assert steps.relative_error(amap.predict_qvel(a), q, amap.qvel0) < 1e-6
 
 
 @pytest.fixture(scope="module")
@@ -110,21 +92,21 @@ def jaw(jaw_hyoid_handle):
     return m, controls, sites, d, a_open
 
 
-def test_peck_map_is_exact_at_the_linearisation_point_and_second_order_away(jaw):
+def test_peck_map_is_exact_at_the_linearisation_point_and_second_order_away(jaw, steps):
     """Re-linearised case: error of the predicted change relative to the change, for |da| = eps."""
     m, controls, sites, d, a0 = jaw
     lin = FiniteDifferenceLinearizer(m, sites, controls, delta=1e-4)
     work = mujoco.MjData(m)
     mujoco.mj_copyData(work, m, d)
     amap = lin.linearize(work, a0)
-    np.testing.assert_allclose(amap.qvel0, _real_next(m, d, controls, a0), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(amap.qvel0, steps.real_next(m, d, controls, a0), rtol=0, atol=1e-13)
     rng = np.random.default_rng(3)
     direction = rng.uniform(0, 1, controls.n)
     direction /= np.abs(direction).max()
     errs = {}
     for eps in (0.1, 0.01, 0.001):
         a = np.clip(a0 + eps * direction, 0, 1)
-        errs[eps] = _rel(amap.predict_qvel(a), _real_next(m, d, controls, a), amap.qvel0)
+        errs[eps] = steps.relative_error(amap.predict_qvel(a), steps.real_next(m, d, controls, a), amap.qvel0)
     print("peck relative error of the predicted change", errs)
     # measured (mujoco 4.0.1): ~1e-1 at 0.1, ~1e-2 at 0.01, ~1e-3 at 0.001 -> error/change ~ eps
     assert errs[0.001] < 5e-3, errs
