@@ -14,15 +14,18 @@ def _scene():
     return [Component("box", vb, triangles=fb, target=TriangleSurface(vs, fs)), Component("block", hn, cells={"hex": hh})]
 
 
+def _sphere_misfit(points) -> float:
+    """Mean distance (m) of points to the target sphere of :func:`_scene` (centre (0, 0, 0.02), r 25 mm)."""
+    return float(np.abs(np.linalg.norm(points - [0, 0, 0.02], axis=1) - 0.025).mean())
+
+
 def test_spffd_reduces_error_and_keeps_lattice_injective():
     comps = _scene()
     est = establish_pairs(comps, EstablishmentConfig(w_start=0.1, w_step=0.04))
     for cfg in (FfdConfig(max_levels=2, max_iterations=8), diffeomorphic_config(max_levels=2, max_iterations=6)):
         res = transfer(comps, est.pairs, cfg)
         assert all(lv.min_jacobian > 0 for lv in res.levels)
-        r0 = np.abs(np.linalg.norm(comps[0].nodes - [0, 0, 0.02], axis=1) - 0.025).mean()
-        r1 = np.abs(np.linalg.norm(res.positions["box"] - [0, 0, 0.02], axis=1) - 0.025).mean()
-        assert r1 < 0.5 * r0
+        assert _sphere_misfit(res.positions["box"]) < 0.5 * _sphere_misfit(comps[0].nodes)
 
 
 def test_composite_finest_levels_with_scalar_preconditioner_and_quality():
@@ -37,9 +40,7 @@ def test_composite_finest_levels_with_scalar_preconditioner_and_quality():
     finest = [lv.spacing for lv in res.levels[1:]]
     assert max(finest) < 1.2 * min(finest) and res.levels[0].spacing > 1.5 * finest[0]
     assert all(lv.min_jacobian > 0 and lv.max_displacement_ratio <= cfg.bound_ratio + 1e-12 for lv in res.levels)
-    r0 = np.abs(np.linalg.norm(comps[0].nodes - [0, 0, 0.02], axis=1) - 0.025).mean()
-    r1 = np.abs(np.linalg.norm(res.positions["box"] - [0, 0, 0.02], axis=1) - 0.025).mean()
-    assert r1 < 0.5 * r0
+    assert _sphere_misfit(res.positions["box"]) < 0.5 * _sphere_misfit(comps[0].nodes)
 
 
 def test_preconditioners_solve_the_same_global_steps():
