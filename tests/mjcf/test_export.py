@@ -82,20 +82,24 @@ def test_rest_state_matches_template(jht_folder, jht_template):
     assert m.body_mass[jaw] == pytest.approx(jht_template.rigid["jaw"].mass, rel=1e-5)
 
 
+def _attached_vertices(m, d, meta, att, body: str):
+    """(flex vertex positions, positions the attachment puts them at on ``body``) at d's qpos."""
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_flex(m, d)
+    b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+    R, p = d.xmat[b].reshape(3, 3), d.xpos[b]
+    verts = {n: i for i, n in enumerate(meta["flexes"]["tongue"]["vertex_nodes"])}
+    return d.flexvert_xpos[[verts[int(n)] for n in att.nodes]], att.local @ R.T + p
+
+
 def test_attached_vertices_move_exactly_with_the_jaw(jht_folder, jht_template):
     m = load_model(jht_folder)
     d = mujoco.MjData(m)
     meta = load_index(jht_folder)
     hinge = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "jaw_hinge")
     d.qpos[m.jnt_qposadr[hinge]] = -0.2  # open the jaw by 0.2 rad
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_flex(m, d)
-    jaw = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "jaw")
-    R, p = d.xmat[jaw].reshape(3, 3), d.xpos[jaw]
     att = jht_template.attachments["tongue_jaw"]
-    verts = {n: i for i, n in enumerate(meta["flexes"]["tongue"]["vertex_nodes"])}
-    world = att.local @ R.T + p
-    got = d.flexvert_xpos[[verts[int(n)] for n in att.nodes]]
+    got, world = _attached_vertices(m, d, meta, att, "jaw")
     assert np.abs(got - world).max() < 1e-6  # exact up to the 6 significant digits MJCF stores
     moved = np.linalg.norm(got - jht_template.soft["tongue"].nodes[att.nodes], axis=1)
     assert moved.min() > 1e-3  # they did move with the jaw
@@ -110,14 +114,9 @@ def test_attached_vertices_move_exactly_with_the_hyoid(jht_folder, jht_template)
         d.qpos[m.jnt_qposadr[j]] = value
     rot = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "hyoid_rotation")
     d.qpos[m.jnt_qposadr[rot]:m.jnt_qposadr[rot] + 4] = [np.cos(0.05), 0.0, np.sin(0.05), 0.0]
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_flex(m, d)
-    hyoid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hyoid")
-    R, p = d.xmat[hyoid].reshape(3, 3), d.xpos[hyoid]
     att = jht_template.attachments["tongue_hyoid"]
-    verts = {n: i for i, n in enumerate(meta["flexes"]["tongue"]["vertex_nodes"])}
-    got = d.flexvert_xpos[[verts[int(n)] for n in att.nodes]]
-    assert np.abs(got - (att.local @ R.T + p)).max() < 1e-6
+    got, world = _attached_vertices(m, d, meta, att, "hyoid")
+    assert np.abs(got - world).max() < 1e-6
     assert np.linalg.norm(got - jht_template.soft["tongue"].nodes[att.nodes], axis=1).min() > 1e-3
 
 
