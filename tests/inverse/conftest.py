@@ -112,6 +112,26 @@ def jaw_hyoid_handle(jaw_hyoid_folder):
     return ModelHandle(load_model(jaw_hyoid_folder), load_index(jaw_hyoid_folder))
 
 
+@pytest.fixture(scope="module")
+def jaw(jaw_hyoid_handle):
+    """(model, bilateral controls, 3 jaw/hyoid sites, data, a_open): jaw_hyoid after 30 steps of opening
+    (bi_ad, bi_pd ramped to 0.15 over 10 steps): the jaw rests on its posterior wall, an active
+    joint-limit row."""
+    from converter.inverse.controls import build_control_map
+
+    h = jaw_hyoid_handle
+    m = h.model
+    controls = build_control_map(h.index, h.actuator_id, m.nu, None, bilateral=True)
+    sites = np.array([h.site_id[s] for s in ("marker_lowerincisor", "marker_ltmj", "marker_hyoidCom")])
+    a_open = np.zeros(controls.n)
+    a_open[[controls.names.index("bi_ad"), controls.names.index("bi_pd")]] = 0.15
+    d = mujoco.MjData(m)
+    for k in range(30):
+        d.ctrl[:] = controls.ctrl(a_open * min(1.0, k / 10))
+        mujoco.mj_step(m, d)
+    return m, controls, sites, d, a_open
+
+
 @pytest.fixture(scope="session")
 def tongue_folder(tmp_path_factory):
     """The jaw_hyoid_tongue template exported once (slow tests only)."""

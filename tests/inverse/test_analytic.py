@@ -17,7 +17,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from converter.inverse.controls import build_control_map
 from converter.inverse.linearize import (
     AnalyticLinearizer,
     FiniteDifferenceLinearizer,
@@ -96,21 +95,6 @@ def test_symbolic_reuse_gives_the_same_map(synth, steps):
     mujoco.mj_step(m, s)
     np.testing.assert_allclose(joint_space_map(m, s, controls.E, "cholmod", symbolic=cache),
                                joint_space_map(m, s, controls.E, "cholmod"), rtol=0, atol=1e-15)
-
-
-@pytest.fixture(scope="module")
-def jaw(jaw_hyoid_handle):
-    h = jaw_hyoid_handle
-    m = h.model
-    controls = build_control_map(h.index, h.actuator_id, m.nu, None, bilateral=True)
-    sites = np.array([h.site_id[s] for s in ("marker_lowerincisor", "marker_ltmj", "marker_hyoidCom")])
-    a_open = np.zeros(controls.n)
-    a_open[[controls.names.index("bi_ad"), controls.names.index("bi_pd")]] = 0.15
-    d = mujoco.MjData(m)
-    for k in range(30):  # the jaw opens against its posterior wall: an active joint-limit row
-        d.ctrl[:] = controls.ctrl(a_open * min(1.0, k / 10))
-        mujoco.mj_step(m, d)
-    return m, controls, sites, d, a_open
 
 
 def test_metric_is_the_step_response_to_applied_forces(jaw, steps):

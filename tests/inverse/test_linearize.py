@@ -13,16 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from converter.inverse.controls import build_control_map
 from converter.inverse.linearize import FiniteDifferenceLinearizer
-
-
-def _warm(m: mujoco.MjModel, ctrl_fn, steps: int) -> mujoco.MjData:
-    d = mujoco.MjData(m)
-    for k in range(steps):
-        d.ctrl[:] = ctrl_fn(k)
-        mujoco.mj_step(m, d)
-    return d
 
 
 @pytest.mark.parametrize("delta", [1e-3, 0.2])
@@ -77,19 +68,6 @@ def test_bound_side_secant_stays_inside_the_box(synth, steps):
     a = np.array([0.2, 0.7, 0.1, 1.0])
     q = steps.real_next(m, d, controls, a)
     assert steps.relative_error(amap.predict_qvel(a), q, amap.qvel0) < 1e-6
-
-
-@pytest.fixture(scope="module")
-def jaw(jaw_hyoid_handle):
-    h = jaw_hyoid_handle
-    m = h.model
-    controls = build_control_map(h.index, h.actuator_id, m.nu, None, bilateral=True)
-    sites = np.array([h.site_id[s] for s in ("marker_lowerincisor", "marker_ltmj", "marker_hyoidCom")])
-    j_ad, j_pd = controls.names.index("bi_ad"), controls.names.index("bi_pd")
-    a_open = np.zeros(controls.n)
-    a_open[[j_ad, j_pd]] = 0.15
-    d = _warm(m, lambda k: controls.ctrl(a_open * min(1.0, k / 10)), 30)
-    return m, controls, sites, d, a_open
 
 
 def test_peck_map_is_exact_at_the_linearisation_point_and_second_order_away(jaw, steps):
