@@ -137,7 +137,6 @@ def main() -> None:
     ap.add_argument("--compare", action="store_true", help="run the fixed comparison set")
     args = ap.parse_args()
 
-    from converter.inverse.linearize import cholmod_available
     from converter.inverse.scenario import (
         load_inverse_scenario,
         make_controls,
@@ -146,6 +145,7 @@ def main() -> None:
     from converter.mjcf.export import load_index, load_model, write_model_folder
     from converter.sim.forward import ModelHandle
     from converter.sim.scenario import compile_program
+    from converter.sparse import cholmod_available
 
     scn = load_inverse_scenario(args.scenario)
     tmp = None

@@ -18,29 +18,17 @@ data, then ``mj_step2`` on a scratch copy with ``ctrl = E a0``, so ``v0 = J qvel
 :class:`AnalyticLinearizer` (default): one sparse factorisation
 ------------------------------------------------------------------
 Under ``integrator="discrete"`` with the Newton (or CG) solver MuJoCo 4.0.1 computes the step map
-``qacc = (qvel_{i+1} - qvel_i) / h`` as the minimiser of a convex quadratic in the *effective metric*
-(mujoco doc ``computation/index.rst``, eq_discrete_update; ``engine_metric.c``)::
-
-    A qacc = qfrc_smooth + efm_c + efm_ca + J_q' D_q aref_q,
-    A = M + efm_fluid + diag(efm_diag) + K_efm + sum_t ts_t j_t j_t' + sum_a as_a r_a r_a' + J_q' D_q J_q
-
-where ``M`` is the CSR ``d.M`` (lower triangle, ``m.M_rownnz/rowadr/colind``), ``K_efm`` the flex
-block ``d.efm_K_*`` (h^2 K + h D of the flex, both triangles), ``efm_diag`` the joint damping and
-stiffness, ``j_t`` the tendon Jacobians of the tendons with metric terms (``d.efm_tid``, scale
-``d.efm_ts``: the Peck passive springs and damping), ``r_a`` the actuator moments of the actuators
-with metric terms (``d.efm_aid``, scale ``d.efm_as``), and ``J_q, D_q`` the constraint rows
-(``d.efc_J``, ``d.efc_D``) in the quadratic zone of the solution, decided from ``J qacc - aref``
-(:func:`quadratic_rows`; ``d.efc_state`` can be stale in 4.0.1: it reported the jaw's active
-posterior-wall limit row as satisfied). With the active set fixed this is linear, so
-(:func:`joint_space_map`)::
+``qacc = (qvel_{i+1} - qvel_i) / h`` from ``A qacc = rhs`` with its *effective metric* ``A`` (every
+term listed in :mod:`converter.inverse.metric`; the constraint rows in their quadratic zone). With
+the active set fixed this is linear, so (:func:`joint_space_map`)::
 
     B = h A^-1 R' diag(g) E,   R = d.actuator_moment (nu, nv),  g_k = d force_k / d ctrl_k (+ metric terms)
 
-assembled with scipy from the scratch data (which holds every term at q_i and the solution at a0)
-and solved with one sparse Cholesky factorisation (CHOLMOD through the optional ``cvxopt``) or,
-without it, SuperLU (``scipy.sparse.linalg.splu``, minimum degree on A'+A, no pivoting: A is
-symmetric positive definite), one solve per control column (:func:`solve_spd`). ``h A^-1`` is
-checked against the step's response to ``qfrc_applied`` in ``tests/inverse/test_analytic.py``.
+with ``A`` assembled from the scratch data (which holds every term at q_i and the solution at a0)
+by a :class:`~converter.inverse.metric.MetricAssembler` and solved with one sparse Cholesky
+factorisation (:class:`converter.sparse.SpdSolver`: CHOLMOD through the optional ``cvxopt``, or
+SuperLU), one solve per control column. ``h A^-1`` is checked against the step's response to
+``qfrc_applied`` in ``tests/inverse/test_analytic.py``.
 
 * Fixed-gain actuators (the constant-force tongue fibres, ``gaintype="fixed"``): ``g_k = gainprm_0``
   and no metric term, so ``qvel_{i+1}`` is affine in ctrl and ``B`` is exact for *any* a that keeps
@@ -70,10 +58,11 @@ checked against the step's response to ``qfrc_applied`` in ``tests/inverse/test_
   ``benchmarks/inverse.py``).
 
 Cost on jaw_hyoid_tongue (nv 2502; 22 controls) on the 2-core box (load < 1): base point
-(``mj_copyData`` + ``mj_step2``) 15-21 ms, assembly 9-13 ms, factor 4.5-6 ms (CHOLMOD; its symbolic
-analysis is reused while the metric's pattern, i.e. the set of active constraint rows, is unchanged:
-:class:`SymbolicCache`) or 17-45 ms (SuperLU), 22 solves 5-7 ms (CHOLMOD) or 8-35 ms (SuperLU); the
-finite differences below take 0.35-0.5 s for the same map (``benchmarks/inverse.py --compare``).
+(``mj_copyData`` + ``mj_step2``) 14-21 ms; a fresh ``B``: gains and moments ~2 ms, assembly ~1.3 ms
+(2-4 ms for a new sparsity pattern; the reference :func:`~converter.inverse.metric.effective_metric`
+takes ~9 ms), factor ~3.6 ms (CHOLMOD, symbolic analysis reused per pattern) or 17-45 ms (SuperLU),
+22 solves ~5 ms (CHOLMOD) or 8-35 ms (SuperLU); the finite differences below take 0.35-0.5 s for
+the same map (``benchmarks/inverse.py --compare``).
 
 :class:`FiniteDifferenceLinearizer` (``derivative = "fd"``)
 -----------------------------------------------------------
@@ -99,6 +88,8 @@ import mujoco
 import numpy as np
 
 from converter.inverse.controls import ControlMap
+from converter.inverse.metric import MetricAssembler, moment_matrix
+from converter.sparse import FACTOR_BACKENDS, SpdSolver
 
 
 @dataclass
@@ -224,144 +215,6 @@ class FiniteDifferenceLinearizer:
 # ---------------------------------------------------------------------------------------------
 # Analytic map from MuJoCo's effective metric (module docstring)
 
-def csr_from_mujoco(nrow: int, ncol: int, val, rownnz, rowadr, colind):
-    """A scipy CSR matrix from one of MuJoCo's row-compressed arrays (rows may be stored anywhere)."""
-    from scipy import sparse
-
-    rownnz = np.asarray(rownnz[:nrow], np.int64)
-    rowadr = np.asarray(rowadr[:nrow], np.int64)
-    total = int(rownnz.sum())
-    indptr = np.zeros(nrow + 1, np.int64)
-    np.cumsum(rownnz, out=indptr[1:])
-    # position k of the packed result reads MuJoCo's entry rowadr[row] + (k - indptr[row])
-    src = np.repeat(rowadr - indptr[:-1], rownnz) + np.arange(total, dtype=np.int64)
-    return sparse.csr_matrix((np.asarray(val)[src], np.asarray(colind)[src], indptr), shape=(nrow, ncol))
-
-
-def _coo(M) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    c = M.tocoo()
-    return c.row.astype(np.int64), c.col.astype(np.int64), c.data
-
-
-def metric_triplets(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(rows, cols, values) of every entry of the Hessian A (both triangles, duplicates to be summed).
-
-    See :func:`effective_metric`.
-    """
-    from scipy import sparse
-
-    m, d, nv = model, data, model.nv
-    if m.opt.integrator != mujoco.mjtIntegrator.mjINT_DISCRETE or not d.efm_active:
-        raise ValueError("the analytic derivative needs integrator='discrete' (use derivative = 'fd')")
-    if m.opt.solver == mujoco.mjtSolver.mjSOL_PGS:
-        raise ValueError("the analytic derivative needs the Newton or CG solver (use derivative = 'fd')")
-    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-
-    def lower_sym(val) -> None:  # a symmetric matrix stored as M's lower triangle
-        L = csr_from_mujoco(nv, nv, val, m.M_rownnz, m.M_rowadr, m.M_colind).tocoo()
-        off = L.row != L.col
-        parts.append((np.concatenate([L.row, L.col[off]]).astype(np.int64),
-                      np.concatenate([L.col, L.row[off]]).astype(np.int64),
-                      np.concatenate([L.data, L.data[off]])))
-
-    lower_sym(d.M)
-    if d.efm_fluid is not None and len(d.efm_fluid) and np.any(d.efm_fluid):
-        lower_sym(d.efm_fluid)
-    if d.efm_diag is not None and len(d.efm_diag):
-        ar = np.arange(nv, dtype=np.int64)
-        parts.append((ar, ar, np.asarray(d.efm_diag, float).copy()))
-    if d.nefmK:
-        parts.append(_coo(csr_from_mujoco(nv, nv, d.efm_K_val, d.efm_K_rownnz, d.efm_K_rowadr, d.efm_K_colind)))
-    if d.nefmT:
-        tid = np.asarray(d.efm_tid[: d.nefmT])
-        s = np.asarray(d.efm_ts[: d.nefmT], float)
-        TJ = csr_from_mujoco(m.ntendon, nv, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)[tid]
-        parts.append(_coo(TJ.T @ sparse.diags(s) @ TJ))
-    if d.nefmA:
-        aid = np.asarray(d.efm_aid[: d.nefmA])
-        s = np.asarray(d.efm_as[: d.nefmA], float)
-        Ra = moment_matrix(m, d)[aid]
-        parts.append(_coo(Ra.T @ sparse.diags(s) @ Ra))
-    if d.nefmcon:  # passive flex contact rows: [nnz, conid, colind...] / [scale, force, val...]
-        ind, val = np.asarray(d.efm_con_ind), np.asarray(d.efm_con_val)
-        adr = 0
-        while adr < d.nefmcon:
-            nnz = int(ind[adr])
-            cols = ind[adr + 2: adr + 2 + nnz].astype(np.int64)
-            row = val[adr + 2: adr + 2 + nnz]
-            parts.append((np.repeat(cols, nnz), np.tile(cols, nnz), float(val[adr]) * np.outer(row, row).ravel()))
-            adr += 2 + nnz
-    if d.nefc:
-        J = efc_jacobian(m, d)
-        keep = quadratic_rows(m, d, J)
-        if len(keep):
-            Jq = J[keep]
-            parts.append(_coo(Jq.T @ sparse.diags(np.asarray(d.efc_D[: d.nefc], float)[keep]) @ Jq))
-    rows, cols, vals = (np.concatenate(x) for x in zip(*parts))
-    return rows, cols, vals
-
-
-def effective_metric(model: mujoco.MjModel, data: mujoco.MjData):
-    """The Hessian A of the discrete step (module docstring) at ``data``, as scipy CSC (nv, nv).
-
-    ``data`` must hold a finished ``mj_step2`` (or ``mj_forward``) under ``integrator="discrete"``:
-    the metric terms, the constraint rows and the solution ``qacc`` that decides their zones.
-    """
-    from scipy import sparse
-
-    r, c, v = metric_triplets(model, data)
-    return sparse.csc_matrix((v, (r, c)), shape=(model.nv, model.nv))
-
-
-def quadratic_rows(model: mujoco.MjModel, data: mujoco.MjData, J=None) -> np.ndarray:
-    """Indices of the constraint rows in the quadratic zone of the solution in ``data``.
-
-    Decided from the solution itself, ``jar = J qacc - aref``: equality rows always; limits and
-    frictionless or pyramidal contact rows where jar < 0 (they push); friction-loss rows where
-    |jar| < R frictionloss. (``d.efc_state`` is not used: in mujoco 4.0.1 it can hold the states of
-    the solver's last iterate before its final step, e.g. a jaw-limit row reported satisfied while
-    it carries force.) Elliptic cones raise ``ValueError``.
-    """
-    m, d = model, data
-    n = d.nefc
-    if n == 0:
-        return np.zeros(0, int)
-    J = efc_jacobian(m, d) if J is None else J
-    jar = J @ np.asarray(d.qacc, float) - np.asarray(d.efc_aref[:n], float)
-    typ = np.asarray(d.efc_type[:n])
-    C = mujoco.mjtConstraint
-    if np.any(typ == int(C.mjCNSTR_CONTACT_ELLIPTIC)):
-        raise ValueError("elliptic friction cones are not supported by the analytic derivative (use 'fd')")
-    eq = typ == int(C.mjCNSTR_EQUALITY)
-    fric = (typ == int(C.mjCNSTR_FRICTION_DOF)) | (typ == int(C.mjCNSTR_FRICTION_TENDON))
-    bound = np.asarray(d.efc_R[:n], float) * np.asarray(d.efc_frictionloss[:n], float)
-    active = eq | (fric & (np.abs(jar) < bound)) | (~eq & ~fric & (jar < 0))
-    return np.flatnonzero(active & (np.asarray(d.efc_D[:n]) > 0))
-
-
-def efc_jacobian(model: mujoco.MjModel, data: mujoco.MjData):
-    """The constraint Jacobian ``d.efc_J`` as scipy CSR (nefc, nv), from the sparse or dense layout."""
-    from scipy import sparse
-
-    m, d = model, data
-    if mujoco.mj_isSparse(m):
-        return csr_from_mujoco(d.nefc, m.nv, d.efc_J, d.efc_J_rownnz, d.efc_J_rowadr, d.efc_J_colind)
-    return sparse.csr_matrix(np.asarray(d.efc_J[: d.nefc * m.nv]).reshape(d.nefc, m.nv))
-
-
-def moment_matrix(model: mujoco.MjModel, data: mujoco.MjData):
-    """The actuator moments ``d.actuator_moment`` as scipy CSR (nu, nv): qfrc_actuator = R' force.
-
-    Needs one output row per actuator (``actuator_outnum == 1``, true for joint and tendon
-    transmissions); other models raise ``ValueError`` (use ``derivative = 'fd'``).
-    """
-    m = model
-    if len(data.moment_rownnz) != m.nu or np.any(np.asarray(m.actuator_outnum) != 1) \
-            or np.any(np.asarray(m.actuator_outadr) != np.arange(m.nu)):
-        raise ValueError("the analytic derivative needs one moment row per actuator (use derivative = 'fd')")
-    return csr_from_mujoco(model.nu, model.nv, data.actuator_moment, data.moment_rownnz, data.moment_rowadr,
-                           data.moment_colind)
-
 
 def _gain_and_slopes(model: mujoco.MjModel, data: mujoco.MjData, k: int) -> tuple[float, float, float]:
     """(gain, d gain / d length, d gain / d velocity) of actuator k at the data's state."""
@@ -441,88 +294,6 @@ def actuator_tangent_gains(model: mujoco.MjModel, data: mujoco.MjData, actuators
     return out
 
 
-FACTOR_BACKENDS = ("auto", "cholmod", "splu")
-
-
-def cholmod_available() -> bool:
-    """Whether CHOLMOD (through ``cvxopt``, an optional dependency) can be used."""
-    try:
-        import cvxopt.cholmod  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-@dataclass
-class SymbolicCache:
-    """CHOLMOD's symbolic analysis (ordering and elimination tree) of the last sparsity pattern.
-
-    The metric's pattern changes only with the constraint rows in their quadratic zone, so most
-    refreshes reuse it and pay for the numeric factorisation alone."""
-
-    pattern: tuple[bytes, bytes] | None = None
-    factor: object = None
-    reused: int = 0
-
-
-def solve_spd(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, n: int, rhs: np.ndarray,
-              backend: str = "auto", timing: AnalyticTiming | None = None,
-              symbolic: SymbolicCache | None = None) -> np.ndarray:
-    """X = A^-1 rhs for the symmetric positive definite A given as triplets (duplicates summed).
-
-    ``backend``: ``"cholmod"`` (supernodal Cholesky of ``cvxopt.cholmod``; ~5x faster here),
-    ``"splu"`` (scipy's SuperLU, minimum degree on A'+A, no pivoting), or ``"auto"`` (CHOLMOD when
-    cvxopt is installed, else SuperLU). ``symbolic``: reuse CHOLMOD's analysis while the pattern of
-    A is unchanged.
-    """
-    if backend not in FACTOR_BACKENDS:
-        raise ValueError(f"factorisation backend must be one of {FACTOR_BACKENDS}, got {backend!r}")
-    if backend == "auto":
-        backend = "cholmod" if cholmod_available() else "splu"
-    t0 = time.perf_counter()
-    rhs = np.asarray(rhs, float)
-    if backend == "cholmod":
-        import cvxopt
-        import cvxopt.cholmod as chm
-
-        low = rows >= cols  # CHOLMOD reads the lower triangle
-        A = cvxopt.spmatrix(np.ascontiguousarray(vals[low], float), np.ascontiguousarray(rows[low], np.int64),
-                            np.ascontiguousarray(cols[low], np.int64), (n, n))
-        t1 = time.perf_counter()
-        if symbolic is not None:
-            colptr, rowind, _ = A.CCS
-            key = (np.array(colptr).tobytes(), np.array(rowind).tobytes())
-            if symbolic.pattern != key:
-                symbolic.pattern, symbolic.factor = key, chm.symbolic(A, uplo="L")
-            else:
-                symbolic.reused += 1
-            F = symbolic.factor
-        else:
-            F = chm.symbolic(A, uplo="L")
-        chm.numeric(A, F)
-        t2 = time.perf_counter()
-        X = cvxopt.matrix(np.asfortranarray(rhs))
-        chm.solve(F, X)
-        X = np.array(X)
-    else:
-        from scipy import sparse
-
-        from converter.sparse import factor_spd
-
-        A = sparse.csc_matrix((vals, (rows, cols)), shape=(n, n))
-        t1 = time.perf_counter()
-        lu = factor_spd(A)
-        t2 = time.perf_counter()
-        # column by column: SuperLU's multi-column solve is ~3x slower than this loop here
-        X = np.column_stack([lu.solve(np.ascontiguousarray(rhs[:, j])) for j in range(rhs.shape[1])]) \
-            if rhs.ndim == 2 else lu.solve(rhs)
-    if timing is not None:
-        timing.assemble_s += t1 - t0
-        timing.factor_s += t2 - t1
-        timing.solve_s += time.perf_counter() - t2
-    return X
-
-
 @dataclass
 class AnalyticTiming:
     """Wall-clock seconds of the last :meth:`AnalyticLinearizer.linearize` call."""
@@ -535,18 +306,30 @@ class AnalyticTiming:
     refreshed: bool = False
 
 
-def joint_space_map(model: mujoco.MjModel, data: mujoco.MjData, E: np.ndarray, backend: str = "auto",
-                    timing: AnalyticTiming | None = None, symbolic: SymbolicCache | None = None) -> np.ndarray:
-    """B = d qvel_{i+1} / d a (nv, nc) at a finished step in ``data`` (module docstring)."""
+def joint_space_map(model: mujoco.MjModel, data: mujoco.MjData, E: np.ndarray, *,
+                    assembler: MetricAssembler | None = None, solver: SpdSolver | None = None,
+                    timing: AnalyticTiming | None = None) -> np.ndarray:
+    """B = d qvel_{i+1} / d a (nv, nc) at a finished step in ``data`` (module docstring).
+
+    ``assembler`` and ``solver`` carry the sparsity patterns and CHOLMOD's symbolic analyses from
+    call to call on one model (fresh ones when omitted: the same result, more work).
+    """
     m = model
+    assembler = MetricAssembler(m) if assembler is None else assembler
+    solver = SpdSolver() if solver is None else solver
     tic = time.perf_counter()
     acts = np.flatnonzero(np.any(E != 0, axis=1))
     g = actuator_tangent_gains(m, data, acts)
     rhs = moment_matrix(m, data).T @ (g[:, None] * E)
-    rows, cols, vals = metric_triplets(m, data)
+    A = assembler.assemble(data)
+    t1 = time.perf_counter()
+    f0, s0 = solver.timing.factor_s, solver.timing.solve_s
+    X = solver.solve(A, rhs)
     if timing is not None:
-        timing.assemble_s += time.perf_counter() - tic
-    return float(m.opt.timestep) * solve_spd(rows, cols, vals, m.nv, rhs, backend, timing, symbolic)
+        timing.assemble_s += t1 - tic
+        timing.factor_s += solver.timing.factor_s - f0
+        timing.solve_s += solver.timing.solve_s - s0
+    return float(m.opt.timestep) * X
 
 
 @dataclass
@@ -559,7 +342,7 @@ class AnalyticLinearizer:
         controls: the control map (``E``).
         reuse: refactor ``B`` every ``reuse``-th linearisation (1 = every call); in between the last
             ``B`` is used with the current site Jacobians and the current exact base point.
-        backend: sparse factorisation, see :func:`solve_spd`.
+        backend: sparse factorisation, see :class:`converter.sparse.SpdSolver`.
     """
 
     model: mujoco.MjModel
@@ -572,7 +355,8 @@ class AnalyticLinearizer:
     _scratch: mujoco.MjData | None = field(default=None, init=False, repr=False)
     _B: np.ndarray | None = field(default=None, init=False, repr=False)
     _age: int = field(default=0, init=False, repr=False)
-    _symbolic: SymbolicCache = field(default_factory=SymbolicCache, init=False, repr=False)
+    _assembler: MetricAssembler | None = field(default=None, init=False, repr=False)
+    _solver: SpdSolver | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.reuse < 1:
@@ -581,6 +365,8 @@ class AnalyticLinearizer:
             raise ValueError(f"backend must be one of {FACTOR_BACKENDS}")
         self.site_ids = np.asarray(self.site_ids, int)
         self._scratch = mujoco.MjData(self.model)
+        self._assembler = MetricAssembler(self.model)
+        self._solver = SpdSolver(self.backend)
         # fail early on models the analytic route does not cover
         acts = np.flatnonzero(np.any(self.controls.E != 0, axis=1))
         if np.any(np.asarray(self.model.actuator_dyntype)[acts] != int(mujoco.mjtDyn.mjDYN_NONE)):
@@ -616,7 +402,8 @@ class AnalyticLinearizer:
         qvel0 = s.qvel.copy()
         t.base_s = time.perf_counter() - tic
         if refresh or self._B is None or self._age >= self.reuse:
-            self._B = joint_space_map(m, s, self.controls.E, self.backend, t, self._symbolic)
+            self._B = joint_space_map(m, s, self.controls.E, assembler=self._assembler, solver=self._solver,
+                                      timing=t)
             self._age = 0
             t.refreshed = True
         self._age += 1

@@ -44,8 +44,9 @@ import numpy as np
 
 from converter.errors import InputError
 from converter.inverse.controls import ControlMap
-from converter.inverse.linearize import FACTOR_BACKENDS, AffineMap, make_linearizer
+from converter.inverse.linearize import AffineMap, make_linearizer
 from converter.inverse.targets import TargetTrajectory
+from converter.sparse import FACTOR_BACKENDS
 
 QP_SOLVERS = ("daqp", "osqp", "lsq")
 DERIVATIVES = ("analytic", "fd")
@@ -240,6 +241,8 @@ class Tracker:
         if len(self.site_ids) != self.targets.n:
             raise InputError("one model site per target marker is needed")
         self.linearizer = make_linearizer(self.model, self.site_ids, self.controls, self.config)
+        if self.config.solver != "lsq":
+            import qpsolvers  # noqa: F401  (imported here, not inside the first timed step)
         self.row_weights = np.repeat(self.targets.weights, 3)
 
     def run(self, data: mujoco.MjData | None = None, *, a0: np.ndarray | None = None,
@@ -321,6 +324,10 @@ class Tracker:
                 tic = time.perf_counter()
                 d.ctrl[:] = self.controls.ctrl(a)
                 v_pred = lin.predict(a)
+                if lin.B is not None:
+                    # start MuJoCo's Newton solve at the predicted step: one iteration instead of 1-3
+                    # (the same solution, to its tolerance: it converges from any start)
+                    d.qacc_warmstart[:] = (lin.predict_qvel(a) - d.qvel) / h
                 J = self.linearizer.last_jacobian
                 mujoco.mj_step2(m, d)
                 pred_err = float(np.abs(J @ d.qvel - v_pred).max())

@@ -20,13 +20,11 @@ import pytest
 from converter.inverse.linearize import (
     AnalyticLinearizer,
     FiniteDifferenceLinearizer,
-    SymbolicCache,
     _gain_and_slopes,
-    cholmod_available,
-    effective_metric,
     joint_space_map,
-    quadratic_rows,
 )
+from converter.inverse.metric import MetricAssembler, effective_metric, quadratic_rows
+from converter.sparse import SpdSolver, cholmod_available
 
 BACKENDS = ["splu", pytest.param("cholmod", marks=pytest.mark.skipif(not cholmod_available(),
                                                                       reason="cvxopt not installed"))]
@@ -78,23 +76,24 @@ def test_reuse_keeps_the_slope_and_refreshes_every_k(synth, steps):
     assert lin.timing.refreshed
 
 
-@pytest.mark.skipif(not cholmod_available(), reason="cvxopt not installed")
-def test_symbolic_reuse_gives_the_same_map(synth, steps):
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_pattern_reuse_gives_the_same_map(synth, steps, backend):
+    """The assembler's cached scatter and the solver's kept symbolic analysis change nothing."""
     m, controls, sites, d = synth
     s = steps.copy_data(m, d)
     s.ctrl[:] = controls.ctrl(np.full(controls.n, 0.3))
     mujoco.mj_step(m, s)  # a finished step: metric terms and constraint rows
-    cache = SymbolicCache()
-    fresh = joint_space_map(m, s, controls.E, "cholmod")
-    first = joint_space_map(m, s, controls.E, "cholmod", symbolic=cache)
-    again = joint_space_map(m, s, controls.E, "cholmod", symbolic=cache)
-    assert cache.reused == 1
+    assembler, solver = MetricAssembler(m), SpdSolver(backend)
+    fresh = joint_space_map(m, s, controls.E, solver=SpdSolver(backend))
+    first = joint_space_map(m, s, controls.E, assembler=assembler, solver=solver)
+    again = joint_space_map(m, s, controls.E, assembler=assembler, solver=solver)
+    assert assembler.hits == 1 and solver.symbolic_reused == (1 if backend == "cholmod" else 0)
     np.testing.assert_array_equal(first, fresh)
     np.testing.assert_array_equal(again, fresh)
     s.qpos[:] += 1e-4  # another state: other values, maybe another pattern (then a new analysis)
     mujoco.mj_step(m, s)
-    np.testing.assert_allclose(joint_space_map(m, s, controls.E, "cholmod", symbolic=cache),
-                               joint_space_map(m, s, controls.E, "cholmod"), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(joint_space_map(m, s, controls.E, assembler=assembler, solver=solver),
+                               joint_space_map(m, s, controls.E, solver=SpdSolver(backend)), rtol=0, atol=1e-15)
 
 
 def test_metric_is_the_step_response_to_applied_forces(jaw, steps):
@@ -144,3 +143,25 @@ def test_peck_tangent_against_centred_differences(jaw, steps):
         col = np.linalg.norm(an.B - Bc, axis=0) / np.linalg.norm(Bc, axis=0)
         print(f"Peck tangent: relative error {rel:.1e} (worst column {col.max():.1e})")
         assert rel < 2e-2 and col.max() < 5e-2, (rel, col)
+
+
+def test_warm_start_at_the_prediction_keeps_the_real_step(jaw, steps):
+    """The tracker starts MuJoCo's Newton solve of the real step at the map's prediction: the step
+    is the same (to the solver's tolerance) and takes no more iterations."""
+    m, controls, sites, d, a_open = jaw
+    lin = AnalyticLinearizer(m, sites, controls)
+    work = steps.copy_data(m, d)
+    mujoco.mj_step1(m, work)
+    amap = lin.linearize(work, a_open, step1_done=True)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        a = np.clip(a_open + rng.uniform(-0.05, 0.05, controls.n), 0, 1)
+        cold, warm = steps.copy_data(m, work), steps.copy_data(m, work)
+        for e in (cold, warm):
+            e.ctrl[:] = controls.ctrl(a)
+        warm.qacc_warmstart[:] = (amap.predict_qvel(a) - warm.qvel) / m.opt.timestep
+        mujoco.mj_step2(m, cold)
+        mujoco.mj_step2(m, warm)
+        change = np.linalg.norm(cold.qvel - amap.qvel0)
+        assert np.linalg.norm(warm.qvel - cold.qvel) <= 1e-6 * change
+        assert warm.solver_niter[0] <= cold.solver_niter[0]
