@@ -14,6 +14,9 @@ At each step i (time t_i -> t_{i+1} = t_i + h) the activations a (nc,) solve
   k more times at the last QP solution (fresh base point and ``H``): Gauss-Newton passes on the
   curvature of the Peck muscles, whose response is strongly concave near u = 0
   (``scenarios/inverse_a.toml``); the protrusion scenario uses 2, the /a/ recreation 0.
+* The real step (``mj_step2`` with the QP's activations) starts MuJoCo's Newton solve at the map's
+  predicted acceleration (``qacc_warmstart``): it converges to the same step from any start (to
+  its tolerance; tested), in one iteration instead of one to three.
 * Target velocity with position feedback (documented gain ``position_gain`` = beta):
 
       v* = (x*(t_{i+1}) - x*(t_i)) / h  +  beta (x*(t_i) - x_i) / h
