@@ -282,7 +282,7 @@ class MetricAssembler:
 
     def __post_init__(self) -> None:
         m = self.model
-        nnz, cols, _ = _gather_rows(np.arange(m.nv), m.M_rownnz, m.M_rowadr, m.M_colind, np.zeros(m.nM))
+        nnz, cols, _ = _gather_rows(np.arange(m.nv), m.M_rownnz, m.M_rowadr, m.M_colind, np.zeros(m.nC))
         self._m_rows = np.repeat(np.arange(m.nv, dtype=np.int64), nnz)
         self._m_cols = cols
         off = np.zeros(m.nv + 1, np.int64)
@@ -332,9 +332,9 @@ class MetricAssembler:
         values = np.bincount(entry.target, weights=raw, minlength=len(entry.rowind))
         return LowerCSC(nv, entry.colptr, entry.rowind, values, entry.pattern)
 
-    def _fixed_pattern(self, k_rows: np.ndarray, k_cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(sorted linear indices col * nv + row, target of each fixed raw entry) of M + diag + K."""
-        key = self._k_version
+    def _fixed_pattern(self, key: int, k_rows: np.ndarray, k_cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(sorted linear indices col * nv + row, target of each fixed raw entry) of M + diag + K;
+        ``key`` names the flex block's structure (-1: none)."""
         if self._fixed is None or self._fixed[0] != key:
             nv = self.model.nv
             diag = np.arange(nv, dtype=np.int64)
@@ -348,7 +348,7 @@ class MetricAssembler:
                      cols: np.ndarray) -> _Pattern:
         """Scatter for a new rank-one layout: the fixed pattern plus the pairs that fall outside it."""
         nv = self.model.nv
-        lin_f, target_f = self._fixed_pattern(k_rows, k_cols)
+        lin_f, target_f = self._fixed_pattern(key[0], k_rows, k_cols)
         pr, pa, pb = _lower_pairs(lengths, cols)
         lin_p = cols[pb] * nv + cols[pa]  # column-major position of (row cols[pa] >= col cols[pb])
         pos = np.searchsorted(lin_f, lin_p)
@@ -360,7 +360,7 @@ class MetricAssembler:
             pos = np.searchsorted(lin, lin_p)
         else:
             lin = lin_f
-        pattern_key = (self._k_version, new.tobytes())
+        pattern_key = (key[0], new.tobytes())
         pid = self._pattern_ids.get(pattern_key)
         if pid is None:
             pid = self._pattern_ids[pattern_key] = len(self._pattern_ids)

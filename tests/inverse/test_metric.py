@@ -57,7 +57,7 @@ def test_assembler_equals_reference_with_muscle_rows_and_limits(jaw):
     rng = np.random.default_rng(1)
     asm, a = _check_sequence(m, d, lambda k: controls.ctrl(np.clip(a_open + rng.uniform(0, 0.1, controls.n), 0, 1)), 8)
     assert d.nefmT + d.nefmA > 0 and d.nefc > 0
-    assert len(a.values) > m.nM  # more entries than M's lower triangle: the couplings
+    assert len(a.values) > m.nC  # more entries than M's lower triangle: the couplings
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
