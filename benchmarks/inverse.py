@@ -58,7 +58,7 @@ COMPARE = [
 
 
 def run_one(handle, scn, targets, controls, program, *, derivative: str, reuse: int, dt: float | None,
-            backend: str, relinearize: int, steps: int, start: float, threads: int) -> dict:
+            backend: str, relinearize: int, steps: int, start: float, threads: int, presolve: bool = True) -> dict:
     from converter.inverse.tracker import Tracker
 
     m = handle.model
@@ -69,7 +69,7 @@ def run_one(handle, scn, targets, controls, program, *, derivative: str, reuse: 
         mujoco.mj_step(m, d)
     cfg = copy.deepcopy(scn.config)
     cfg.derivative, cfg.reuse, cfg.factor_backend = derivative, reuse, backend
-    cfg.relinearize, cfg.threads = relinearize, threads
+    cfg.relinearize, cfg.threads, cfg.presolve = relinearize, threads, presolve
     h = dt or h0
     cfg.end = d.time + (steps + 1) * h
     sites = np.array([handle.site_id[s] for s in targets.names])
@@ -110,6 +110,9 @@ def run_one(handle, scn, targets, controls, program, *, derivative: str, reuse: 
         "ms_per_inverse_step": {k: round(v, 2) for k, v in ms.items()},
         "derivative_split_ms": split,
         "linearizations": res.timing.n_linearizations, "derivative_refreshes": res.timing.n_refreshes,
+        # steps MuJoCo finished at zero solver iterations (the presolved warm start certified)
+        "certified_steps": {"real": res.timing.n_certified, "base": int(getattr(lin, "certified", 0))},
+        "presolve": vars(lin._presolver.stats) if getattr(lin, "_presolver", None) is not None else None,
         "realtime_factor": round(1e3 * h / ms["total"], 4),
         # the same from the process CPU time of the whole loop (recording included): what an idle
         # machine would give, less sensitive to the other jobs on a shared box

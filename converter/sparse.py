@@ -51,9 +51,23 @@ class LowerCSC:
     values: np.ndarray
     pattern: int
 
+    def matvec(self, x: np.ndarray) -> np.ndarray:
+        """A x for the full symmetric A: L x + L' x - diag(A) x."""
+        low, diag = self._lower()
+        return low @ x + low.T @ x - diag * x
+
+    def _lower(self) -> tuple[sp.csc_matrix, np.ndarray]:
+        """The lower triangle as scipy CSC and the diagonal, built once per object."""
+        held = self.__dict__.get("_low")
+        if held is None:
+            low = sp.csc_matrix((self.values, self.rowind, self.colptr), shape=(self.n, self.n))
+            held = (low, low.diagonal())
+            object.__setattr__(self, "_low", held)  # a cache, not part of the value
+        return held
+
     def to_scipy(self) -> sp.csc_matrix:
         """The full symmetric matrix as scipy CSC."""
-        low = sp.csc_matrix((self.values, self.rowind, self.colptr), shape=(self.n, self.n))
+        low, _ = self._lower()
         return (low + sp.tril(low, -1).T).tocsc()
 
 
@@ -90,21 +104,20 @@ class SpdSolver:
 
     def solve(self, a: LowerCSC, rhs: np.ndarray) -> np.ndarray:
         """A^-1 rhs for ``rhs`` of shape (n,) or (n, k)."""
-        rhs = np.asarray(rhs, float)
+        return self.factorize(a).solve(rhs)
+
+    def factorize(self, a: LowerCSC) -> SpdFactor:
+        """The Cholesky (or LU) factor of A. With CHOLMOD the factor object is shared by every matrix
+        of A's pattern: it stays valid until the next :meth:`factorize` of that pattern."""
         t0 = time.perf_counter()
         if self.backend == "cholmod":
-            x = self._cholmod(a, rhs, t0)
+            handle = self._cholmod(a)
         else:
-            lu = factor_spd(a.to_scipy())
-            t1 = time.perf_counter()
-            self.timing.factor_s += t1 - t0
-            # column by column: SuperLU's multi-column solve is ~3x slower than this loop here
-            x = np.column_stack([lu.solve(np.ascontiguousarray(rhs[:, j])) for j in range(rhs.shape[1])]) \
-                if rhs.ndim == 2 else lu.solve(rhs)
-            self.timing.solve_s += time.perf_counter() - t1
-        return x
+            handle = factor_spd(a.to_scipy())
+        self.timing.factor_s += time.perf_counter() - t0
+        return SpdFactor(self, handle, a.n)
 
-    def _cholmod(self, a: LowerCSC, rhs: np.ndarray, t0: float) -> np.ndarray:
+    def _cholmod(self, a: LowerCSC):
         import cvxopt
         import cvxopt.cholmod as chm
 
@@ -127,10 +140,33 @@ class SpdSolver:
             while len(self._cache) > self.max_patterns:
                 self._cache.popitem(last=False)
         chm.numeric(A, F)
-        t1 = time.perf_counter()
-        self.timing.factor_s += t1 - t0
-        X = cvxopt.matrix(np.asfortranarray(rhs))
-        chm.solve(F, X)
-        self.timing.solve_s += time.perf_counter() - t1
-        out = np.array(X)
-        return out.ravel() if rhs.ndim == 1 else out
+        return F
+
+
+@dataclass
+class SpdFactor:
+    """A factorised SPD matrix from :meth:`SpdSolver.factorize`."""
+
+    solver: SpdSolver
+    handle: object
+    n: int
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """A^-1 rhs for ``rhs`` of shape (n,) or (n, k)."""
+        rhs = np.asarray(rhs, float)
+        t0 = time.perf_counter()
+        if self.solver.backend == "cholmod":
+            import cvxopt
+            import cvxopt.cholmod as chm
+
+            X = cvxopt.matrix(np.asfortranarray(rhs))
+            chm.solve(self.handle, X)
+            out = np.array(X)
+            x = out.ravel() if rhs.ndim == 1 else out
+        else:
+            lu = self.handle
+            # column by column: SuperLU's multi-column solve is ~3x slower than this loop here
+            x = np.column_stack([lu.solve(np.ascontiguousarray(rhs[:, j])) for j in range(rhs.shape[1])]) \
+                if rhs.ndim == 2 else lu.solve(rhs)
+        self.solver.timing.solve_s += time.perf_counter() - t0
+        return x

@@ -14,6 +14,9 @@ world-axis slides). The map is written as ``v(a) = v0 + H (a - a0)`` around a li
 Both linearizers take the base point from the real MuJoCo step: ``mj_step1`` once on the caller's
 data, then ``mj_step2`` on a scratch copy with ``ctrl = E a0``, so ``v0 = J qvel_{i+1}(a0)`` is exact
 (it carries gravity, elasticity, contacts and the previous activations). They differ in ``B``.
+The analytic one (with ``presolve``, default) first solves that step's constraint problem with
+CHOLMOD (:mod:`converter.inverse.presolve`) and starts MuJoCo's solve there: MuJoCo certifies it at
+zero iterations, and the same factorisation serves ``B``.
 
 :class:`AnalyticLinearizer` (default): one sparse factorisation
 ------------------------------------------------------------------
@@ -89,7 +92,8 @@ import numpy as np
 
 from converter.inverse.controls import ControlMap
 from converter.inverse.metric import MetricAssembler, moment_matrix
-from converter.sparse import FACTOR_BACKENDS, SpdSolver
+from converter.inverse.presolve import LowRankCorrected, StepPresolver
+from converter.sparse import FACTOR_BACKENDS, SpdFactor, SpdSolver
 
 
 @dataclass
@@ -211,6 +215,10 @@ class FiniteDifferenceLinearizer:
         self.timing = LinearizeTiming(t1 - t0, time.perf_counter() - t1, len(points))
         return AffineMap(a0=a0, v0=J @ qvel0, H=J @ B, qvel0=qvel0, B=B)
 
+    def warm_start(self, data: mujoco.MjData, a: np.ndarray, amap: AffineMap) -> np.ndarray:
+        """``qacc_warmstart`` for the real step with controls ``a``: the map's prediction."""
+        return (amap.predict_qvel(a) - data.qvel) / float(self.model.opt.timestep)
+
 
 # ---------------------------------------------------------------------------------------------
 # Analytic map from MuJoCo's effective metric (module docstring)
@@ -308,11 +316,14 @@ class AnalyticTiming:
 
 def joint_space_map(model: mujoco.MjModel, data: mujoco.MjData, E: np.ndarray, *,
                     assembler: MetricAssembler | None = None, solver: SpdSolver | None = None,
+                    factor: SpdFactor | LowRankCorrected | None = None,
                     timing: AnalyticTiming | None = None) -> np.ndarray:
     """B = d qvel_{i+1} / d a (nv, nc) at a finished step in ``data`` (module docstring).
 
     ``assembler`` and ``solver`` carry the sparsity patterns and CHOLMOD's symbolic analyses from
-    call to call on one model (fresh ones when omitted: the same result, more work).
+    call to call on one model (fresh ones when omitted: the same result, more work). ``factor``:
+    the metric of this very step already factorised (by the presolve of its base point), so only
+    the column solves remain.
     """
     m = model
     assembler = MetricAssembler(m) if assembler is None else assembler
@@ -321,13 +332,14 @@ def joint_space_map(model: mujoco.MjModel, data: mujoco.MjData, E: np.ndarray, *
     acts = np.flatnonzero(np.any(E != 0, axis=1))
     g = actuator_tangent_gains(m, data, acts)
     rhs = moment_matrix(m, data).T @ (g[:, None] * E)
-    A = assembler.assemble(data)
-    t1 = time.perf_counter()
     f0, s0 = solver.timing.factor_s, solver.timing.solve_s
-    X = solver.solve(A, rhs)
+    if factor is None:
+        factor = solver.factorize(assembler.assemble(data))
+    t1 = time.perf_counter()
+    X = factor.solve(rhs)
     if timing is not None:
-        timing.assemble_s += t1 - tic
         timing.factor_s += solver.timing.factor_s - f0
+        timing.assemble_s += t1 - tic - (solver.timing.factor_s - f0)
         timing.solve_s += solver.timing.solve_s - s0
     return float(m.opt.timestep) * X
 
@@ -343,6 +355,10 @@ class AnalyticLinearizer:
         reuse: refactor ``B`` every ``reuse``-th linearisation (1 = every call); in between the last
             ``B`` is used with the current site Jacobians and the current exact base point.
         backend: sparse factorisation, see :class:`converter.sparse.SpdSolver`.
+        presolve: solve each step's constraint problem (the base point's and, through
+            :meth:`warm_start`, the real step's) with CHOLMOD first and start MuJoCo's solve there,
+            where MuJoCo certifies it at zero iterations (:mod:`converter.inverse.presolve`); the
+            steps are MuJoCo's either way.
     """
 
     model: mujoco.MjModel
@@ -350,6 +366,8 @@ class AnalyticLinearizer:
     controls: ControlMap
     reuse: int = 1
     backend: str = "auto"
+    presolve: bool = True
+    certified: int = field(default=0, init=False)  # base-point steps MuJoCo finished at zero iterations
     timing: AnalyticTiming = field(default_factory=AnalyticTiming)
     last_jacobian: np.ndarray | None = field(default=None, init=False, repr=False)
     _scratch: mujoco.MjData | None = field(default=None, init=False, repr=False)
@@ -357,6 +375,7 @@ class AnalyticLinearizer:
     _age: int = field(default=0, init=False, repr=False)
     _assembler: MetricAssembler | None = field(default=None, init=False, repr=False)
     _solver: SpdSolver | None = field(default=None, init=False, repr=False)
+    _presolver: StepPresolver | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.reuse < 1:
@@ -367,6 +386,10 @@ class AnalyticLinearizer:
         self._scratch = mujoco.MjData(self.model)
         self._assembler = MetricAssembler(self.model)
         self._solver = SpdSolver(self.backend)
+        if self.presolve:
+            self._presolver = StepPresolver(self.model, self._assembler, self._solver)
+            if not self._presolver.supported():
+                self._presolver = None
         # fail early on models the analytic route does not cover
         acts = np.flatnonzero(np.any(self.controls.E != 0, axis=1))
         if np.any(np.asarray(self.model.actuator_dyntype)[acts] != int(mujoco.mjtDyn.mjDYN_NONE)):
@@ -396,20 +419,37 @@ class AnalyticLinearizer:
         t.step1_s = time.perf_counter() - tic
         tic = time.perf_counter()
         s = self._scratch
+        ctrl = self.controls.ctrl(a0)
+        pre = self._presolver.presolve(data, ctrl, data.qacc_warmstart) if self._presolver else None
         mujoco.mj_copyData(s, m, data)
-        s.ctrl[:] = self.controls.ctrl(a0)
+        s.ctrl[:] = ctrl
+        if pre is not None:
+            s.qacc_warmstart[:] = pre.qacc
         mujoco.mj_step2(m, s)
         qvel0 = s.qvel.copy()
+        certified = pre is not None and pre.converged and int(s.solver_niter[0]) == 0
+        self.certified += int(certified)
         t.base_s = time.perf_counter() - tic
         if refresh or self._B is None or self._age >= self.reuse:
+            # a certified step ended at the presolve's point: its factor is this step's metric
             self._B = joint_space_map(m, s, self.controls.E, assembler=self._assembler, solver=self._solver,
-                                      timing=t)
+                                      factor=pre.factor if certified else None, timing=t)
             self._age = 0
             t.refreshed = True
         self._age += 1
         self.timing = t
         B = self._B
         return AffineMap(a0=a0, v0=J @ qvel0, H=J @ B, qvel0=qvel0, B=B)
+
+    def warm_start(self, data: mujoco.MjData, a: np.ndarray, amap: AffineMap) -> np.ndarray:
+        """``qacc_warmstart`` for the real step from ``data`` (after ``mj_step1``) with controls ``a``:
+        the presolved acceleration (:mod:`converter.inverse.presolve`), else the map's prediction."""
+        h = float(self.model.opt.timestep)
+        predicted = (amap.predict_qvel(a) - data.qvel) / h
+        if self._presolver is None:
+            return predicted
+        pre = self._presolver.presolve(data, self.controls.ctrl(a), predicted)
+        return predicted if pre is None else pre.qacc
 
 
 def make_linearizer(model: mujoco.MjModel, site_ids: np.ndarray, controls: ControlMap, config):
@@ -422,7 +462,8 @@ def make_linearizer(model: mujoco.MjModel, site_ids: np.ndarray, controls: Contr
     kind = getattr(config, "derivative", "fd")
     if kind == "analytic":
         return AnalyticLinearizer(model, site_ids, controls, reuse=int(getattr(config, "reuse", 1)),
-                                  backend=getattr(config, "factor_backend", "auto"))
+                                  backend=getattr(config, "factor_backend", "auto"),
+                                  presolve=bool(getattr(config, "presolve", True)))
     if kind == "fd":
         return FiniteDifferenceLinearizer(model, site_ids, controls, delta=config.fd_delta, threads=config.threads)
     raise ValueError(f"unknown derivative {kind!r}")

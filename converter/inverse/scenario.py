@@ -32,6 +32,8 @@ read by :func:`converter.sim.scenario.load_scenario`), plus::
     reuse = 1                 # analytic: refactor B every `reuse` steps (the base point is exact every step)
     reuse_tolerance = 0.001   # ... and early after a step mispredicted by more than this (m/s)
     factor_backend = "auto"   # analytic: "cholmod" (cvxopt, optional), "splu" (scipy), "auto"
+    presolve = true           # analytic: solve each step's constraint problem with that factorisation
+                              # first and start MuJoCo's solve there (it certifies it: same steps, faster)
     fd_delta = 0.001          # fd: secant step
     track_from = 0.0          # before this time the controls are 0 (settling under gravity)
     end = 0.4                 # default: the last target time

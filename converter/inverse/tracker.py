@@ -14,9 +14,12 @@ At each step i (time t_i -> t_{i+1} = t_i + h) the activations a (nc,) solve
   k more times at the last QP solution (fresh base point and ``H``): Gauss-Newton passes on the
   curvature of the Peck muscles, whose response is strongly concave near u = 0
   (``scenarios/inverse_a.toml``); the protrusion scenario uses 2, the /a/ recreation 0.
-* The real step (``mj_step2`` with the QP's activations) starts MuJoCo's Newton solve at the map's
-  predicted acceleration (``qacc_warmstart``): it converges to the same step from any start (to
-  its tolerance; tested), in one iteration instead of one to three.
+* The real step (``mj_step2`` with the QP's activations) starts MuJoCo's Newton solve at the
+  presolved acceleration (``presolve = true``, default: :mod:`converter.inverse.presolve` solves
+  the step's constraint problem with CHOLMOD from the map's prediction), where MuJoCo certifies
+  convergence at zero iterations; with ``presolve = false``, at the prediction itself. MuJoCo's
+  solve converges to the same step from any start (to its tolerance; tested), so this changes the
+  cost, not the motion. ``TrackingResult.timing.n_certified`` counts the certified steps.
 * Target velocity with position feedback (documented gain ``position_gain`` = beta):
 
       v* = (x*(t_{i+1}) - x*(t_i)) / h  +  beta (x*(t_i) - x_i) / h
@@ -71,6 +74,7 @@ class TrackingConfig:
     reuse: int = 1
     reuse_tolerance: float = 1e-3
     factor_backend: str = "auto"
+    presolve: bool = True
     fd_delta: float = 1e-3
     threads: int = 1
     track_from: float = 0.0
@@ -96,6 +100,8 @@ class TrackingConfig:
             raise InputError("reuse must be >= 1 (1 = a fresh derivative every step)")
         if self.reuse_tolerance <= 0:
             raise InputError("reuse_tolerance must be positive (m/s)")
+        if not isinstance(self.presolve, bool):
+            raise InputError(f"presolve must be true or false, got {self.presolve!r}")
         if self.factor_backend not in FACTOR_BACKENDS:
             raise InputError(f"factor_backend must be one of {FACTOR_BACKENDS}, got {self.factor_backend!r}")
 
@@ -119,6 +125,7 @@ class StepTiming:
     n_tracked: int = 0
     n_linearizations: int = 0
     n_refreshes: int = 0  # linearisations that computed a fresh B (all of them for "fd")
+    n_certified: int = 0  # real steps MuJoCo finished at zero solver iterations (a certified warm start)
 
     @property
     def step_s(self) -> float:
@@ -328,11 +335,13 @@ class Tracker:
                 d.ctrl[:] = self.controls.ctrl(a)
                 v_pred = lin.predict(a)
                 if lin.B is not None:
-                    # start MuJoCo's Newton solve at the predicted step: one iteration instead of 1-3
-                    # (the same solution, to its tolerance: it converges from any start)
-                    d.qacc_warmstart[:] = (lin.predict_qvel(a) - d.qvel) / h
+                    # start MuJoCo's Newton solve at the presolved (or predicted) step: the same
+                    # solution, to its tolerance (it converges from any start), at zero iterations
+                    # when MuJoCo certifies the start
+                    d.qacc_warmstart[:] = self.linearizer.warm_start(d, a, lin)
                 J = self.linearizer.last_jacobian
                 mujoco.mj_step2(m, d)
+                timing.n_certified += int(d.solver_niter[0] == 0)
                 pred_err = float(np.abs(J @ d.qvel - v_pred).max())
                 if pred_err > cfg.reuse_tolerance and hasattr(self.linearizer, "invalidate"):
                     self.linearizer.invalidate()  # a reused slope mispredicted: refactor at the next step

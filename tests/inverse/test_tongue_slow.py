@@ -81,7 +81,9 @@ def test_analytic_map_equals_finite_differences_on_the_full_model(tongue_handle)
         mujoco.mj_copyData(work, m, d)
         maps.append(lin.linearize(work, a_mid))
     an, fd = maps
-    np.testing.assert_array_equal(an.qvel0, fd.qvel0)
+    # both base points are MuJoCo's step; the analytic one starts at the presolved solution
+    # (converter.inverse.presolve), so they agree to the solver's tolerance, not bit for bit
+    np.testing.assert_allclose(an.qvel0, fd.qvel0, rtol=0, atol=1e-9 * np.abs(fd.qvel0).max())
     col = np.linalg.norm(an.B - fd.B, axis=0) / np.linalg.norm(fd.B, axis=0)
     print("analytic vs fd, relative error per column:", dict(zip(controls.names, col.round(6))))
     assert col[: len(TONGUE)].max() < 1e-8
@@ -99,5 +101,8 @@ def test_random_tongue_program_is_recovered(tongue_handle, programs):
     targets, _ = programs.forward_targets(m, controls, prog, sites, names, parts, 0.06)
     res = Tracker(m, controls, sites, targets, TrackingConfig()).run()
     mean_mm = 1e3 * res.errors[1:].mean()
-    print(f"full tongue random program: mean {mean_mm:.4f} mm, max {1e3 * res.errors.max():.4f} mm")
+    print(f"full tongue random program: mean {mean_mm:.4f} mm, max {1e3 * res.errors.max():.4f} mm, "
+          f"{res.timing.n_certified} of {res.timing.n_tracked} real steps certified at zero iterations")
     assert res.stable and mean_mm < 0.3
+    # the presolve (converter.inverse.presolve) reaches MuJoCo's tolerance on the whole model
+    assert res.timing.n_certified >= 0.9 * res.timing.n_tracked

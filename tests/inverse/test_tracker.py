@@ -58,6 +58,8 @@ def test_marker_weights_and_config_validation(synthetic):
         Tracker(m, controls, sites, tg, TrackingConfig(wm=0.0))
     with pytest.raises(InputError):
         Tracker(m, controls, np.array([1, 2]), tg)
+    with pytest.raises(InputError, match="presolve"):
+        TrackingConfig(presolve="no").validate()  # a TOML string, not a boolean
     with pytest.raises(InputError):
         TargetTrajectory(np.array([0.0, 0.0]), np.zeros((2, 1, 3)), ["n1"], ["blob"], np.ones(1))
 

@@ -1,0 +1,225 @@
+"""Presolve MuJoCo's discrete step with CHOLMOD and hand it over as a warm start that MuJoCo certifies.
+
+Each ``mj_step2`` of an exported model ends in a Newton solve of MuJoCo's constraint problem in
+its effective metric (:mod:`converter.inverse.metric`): minimise over ``qacc``
+
+    1/2 qacc' A qacc - b' qacc + s(J qacc - aref),     b = qfrc_smooth + efm_c + efm_ca,
+
+with ``s`` the piecewise-quadratic constraint cost. MuJoCo 4.0.1 factorises the whole Hessian for
+every Newton iteration (minimum-degree ordering, symbolic and numeric Cholesky, ~13 ms on
+jaw_hyoid_tongue), but it skips all of that when the warm start ``qacc_warmstart`` already meets
+its tolerance: a duality-gap certificate and the gradient test prove convergence at zero
+iterations (changelog 4.0.1, "Warmstart" in ``computation/index.rst``). :class:`StepPresolver`
+computes that point with CHOLMOD's supernodal factorisation and the symbolic analysis kept per
+sparsity pattern (:class:`converter.sparse.SpdSolver`):
+
+1. *Terms.* A scratch copy of the data runs MuJoCo's acceleration and constraint stages for the
+   step's controls with the tolerance raised out of reach, so its Newton solve stops at once but
+   every control-dependent term is MuJoCo's own: actuator forces, the Peck muscles' metric terms
+   (``efm_as``, ``efm_ca``) and the constraint impedances (``efc_D``) that depend on them.
+2. *Newton.* From a starting ``qacc`` (the previous step's solution, or the tracker's prediction):
+   ``mj_constraintUpdate`` gives the constraint zones, forces and ``qfrc_constraint`` at that
+   point; the Hessian is the metric with the rows in their quadratic zone; the gradient
+   ``A qacc - b - qfrc_constraint``; one Newton step. A step whose zones do not change is the
+   exact minimiser (the cost is quadratic within a zone), so this usually stops after one step.
+3. *Hand-over.* The caller puts the result in ``qacc_warmstart`` and runs the real ``mj_step2``:
+   MuJoCo verifies it and returns at zero iterations. The step is MuJoCo's: if the presolve is
+   off in any way (a zone it got wrong, a term it missed), the certificate fails and MuJoCo's own
+   Newton iterations take over from that start, as for any warm start.
+
+The Hessian's factor is also the one the analytic derivative needs (``B = h A^-1 R' g E``,
+:mod:`converter.inverse.linearize`), so a refresh of ``B`` costs only its column solves.
+
+Not covered (``presolve`` returns ``None``; use MuJoCo's solve): elliptic friction cones, the PGS
+solver, and models without the effective metric (``integrator`` other than ``"discrete"``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from converter.inverse.metric import MetricAssembler, efc_jacobian
+from converter.sparse import LowerCSC, SpdFactor, SpdSolver
+
+#: MuJoCo's tolerance on the scratch that only collects the step's terms: out of reach, so its
+#: solver stops at the first check.
+_NO_SOLVE_TOLERANCE = 1e10
+
+
+@dataclass
+class LowRankCorrected:
+    """The factor of H + U S U' (S = diag(+-1)) from the factor of H, by Woodbury: the Hessian of
+    constraint zones that differ from the factorised ones in a few rows."""
+
+    factor: SpdFactor
+    U: np.ndarray  # (nv, k) sqrt(D_r) j_r of the changed rows
+    HU: np.ndarray  # H^-1 U
+    capacitance: np.ndarray  # S^-1 + U' H^-1 U
+
+    @classmethod
+    def build(cls, factor: SpdFactor, cache: dict, rows: np.ndarray, entered: np.ndarray, J,
+              D: np.ndarray) -> LowRankCorrected:
+        """For ``rows`` that entered (``entered`` True) or left the quadratic zone; ``cache`` keeps
+        H^-1 u_r per row across calls with the same ``factor``."""
+        U = (J[rows].toarray() * np.sqrt(D[rows])[:, None]).T
+        need = [k for k, r in enumerate(rows) if int(r) not in cache]
+        if need:
+            Y = factor.solve(U[:, need])
+            for col, k in enumerate(need):
+                cache[int(rows[k])] = Y[:, col]
+        HU = np.column_stack([cache[int(r)] for r in rows])
+        return cls(factor, U, HU, np.diag(np.where(entered, 1.0, -1.0)) + U.T @ HU)
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        x = self.factor.solve(rhs)
+        return x - self.HU @ np.linalg.solve(self.capacitance, self.U.T @ x)
+
+
+@dataclass
+class PresolveResult:
+    """A presolved step: its acceleration, and the Hessian (metric at the final zones) and factor."""
+
+    qacc: np.ndarray
+    metric: LowerCSC  # the factorised metric (its zones may differ from the final ones in a few rows)
+    factor: SpdFactor | LowRankCorrected
+    newton_steps: int  # Hessian factorisations
+    converged: bool  # MuJoCo's gradient test passed with margin (``gradient_tolerance``); then
+    # ``factor`` solves with the Hessian of the final constraint zones
+
+
+@dataclass
+class PresolveStats:
+    """Counts over the presolves of one :class:`StepPresolver`."""
+
+    calls: int = 0
+    unsupported: int = 0
+    newton_steps: int = 0
+    low_rank_steps: int = 0
+    converged: int = 0
+
+
+@dataclass
+class StepPresolver:
+    """Solves the constraint problem of ``mj_step2`` ahead of MuJoCo (module docstring).
+
+    Args:
+        model: the compiled model (``integrator="discrete"``, Newton or CG solver).
+        assembler: the metric assembler (shared with the derivative: one set of patterns).
+        solver: the SPD solver (shared likewise: one set of symbolic analyses).
+        max_newton_steps: Newton steps (each a fresh Hessian factorisation) before giving up;
+            MuJoCo then finishes from there.
+        max_low_rank: after a Newton step, zones that changed for at most this many constraint
+            rows are handled by a low-rank (Woodbury) correction of the factorised Hessian.
+        max_iterations: Newton steps with or without a new factorisation.
+        gradient_tolerance: stop where MuJoCo's scaled gradient norm (||g|| / (meaninertia nv),
+            its own test) is below this fraction of ``opt.tolerance``.
+    """
+
+    model: mujoco.MjModel
+    assembler: MetricAssembler
+    solver: SpdSolver
+    max_newton_steps: int = 2
+    max_low_rank: int = 12
+    max_iterations: int = 6
+    gradient_tolerance: float = 1e-3
+    stats: PresolveStats = field(default_factory=PresolveStats)
+    _scratch: mujoco.MjData | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._scratch = mujoco.MjData(self.model)
+
+    def supported(self) -> bool:
+        m = self.model
+        return (m.opt.integrator == mujoco.mjtIntegrator.mjINT_DISCRETE
+                and m.opt.solver != mujoco.mjtSolver.mjSOL_PGS
+                and m.opt.cone != mujoco.mjtCone.mjCONE_ELLIPTIC)
+
+    def terms(self, data: mujoco.MjData, ctrl: np.ndarray) -> mujoco.MjData:
+        """A scratch copy of ``data`` (after ``mj_step1``) with every stage of ``mj_step2`` but the
+        solve done for ``ctrl``: MuJoCo's actuation, smooth forces, metric terms and impedances.
+
+        The model's ``opt.tolerance`` is raised for the duration of this call and restored after it
+        (so do not step the same model from another thread meanwhile)."""
+        m, s = self.model, self._scratch
+        mujoco.mj_copyData(s, m, data)
+        s.ctrl[:] = ctrl
+        tolerance = m.opt.tolerance
+        m.opt.tolerance = _NO_SOLVE_TOLERANCE
+        try:
+            mujoco.mj_forwardSkip(m, s, mujoco.mjtStage.mjSTAGE_VEL, 1)
+        finally:
+            m.opt.tolerance = tolerance
+        return s
+
+    def presolve(self, data: mujoco.MjData, ctrl: np.ndarray, qacc0: np.ndarray) -> PresolveResult | None:
+        """The step's acceleration from ``data`` (after ``mj_step1``) with ``ctrl``, starting at
+        ``qacc0``; ``None`` where the presolve does not apply (then let MuJoCo solve)."""
+        m = self.model
+        self.stats.calls += 1
+        if not self.supported():
+            self.stats.unsupported += 1
+            return None
+        s = self.terms(data, ctrl)
+        if not s.efm_active:
+            self.stats.unsupported += 1
+            return None
+        n = s.nefc
+        b = np.asarray(s.qfrc_smooth) + np.asarray(s.efm_c) + np.asarray(s.efm_ca)
+        J = efc_jacobian(m, s)
+        aref = np.asarray(s.efc_aref[:n], float)
+        D = np.asarray(s.efc_D[:n], float)
+        quadratic = int(mujoco.mjtConstraintState.mjCNSTRSTATE_QUADRATIC)
+        gtol = self.gradient_tolerance * float(m.opt.tolerance) * m.stat.meaninertia * max(1, m.nv)
+        q = np.asarray(qacc0, float).copy()
+        metric = factor = fzone = None
+        steps = 0
+        converged = False
+        low_rank: dict[int, np.ndarray] = {}  # row -> H^-1 (sqrt(D) j) with H the factorised metric
+        for _ in range(self.max_iterations):
+            mujoco.mj_constraintUpdate(m, s, J @ q - aref if n else np.zeros(0), None, 0)
+            zone = np.flatnonzero(np.asarray(s.efc_state[:n]) == quadratic)
+            if factor is not None:
+                g = self._gradient(metric, fzone, J, D, b, s, q)
+                if np.linalg.norm(g) <= gtol:
+                    converged = True
+                    break
+                changed = None if fzone is None else np.setxor1d(zone, fzone)
+            if factor is None or len(changed) > self.max_low_rank:
+                if steps == self.max_newton_steps:
+                    break
+                # a Newton step with the Hessian of this zone, factorised
+                fzone, low_rank = zone, {}
+                metric = self.assembler.assemble(s, constraint_rows=zone)
+                factor = self.solver.factorize(metric)
+                g = self._gradient(metric, fzone, J, D, b, s, q)
+                steps += 1
+                q = q - factor.solve(g)
+            else:
+                # the zones of a few rows changed: the Newton step of the new zones by Woodbury
+                corrected = LowRankCorrected.build(factor, low_rank, changed, np.isin(changed, zone), J, D) \
+                    if len(changed) else factor
+                q = q - corrected.solve(g)
+                self.stats.low_rank_steps += 1
+        self.stats.newton_steps += steps
+        self.stats.converged += int(converged)
+        if metric is None:  # max_newton_steps == 0
+            return None
+        final = factor
+        if converged and not np.array_equal(zone, fzone):
+            changed = np.setxor1d(zone, fzone)
+            final = LowRankCorrected.build(factor, low_rank, changed, np.isin(changed, zone), J, D)
+        return PresolveResult(q, metric, final, steps, converged)
+
+    @staticmethod
+    def _gradient(metric: LowerCSC, zone: np.ndarray, J, D: np.ndarray, b: np.ndarray, s: mujoco.MjData,
+                  q: np.ndarray) -> np.ndarray:
+        """MuJoCo's cost gradient A q - b - qfrc_constraint at q (``s`` after ``mj_constraintUpdate``
+        at q); A q from ``metric`` less its quadratic constraint rows ``zone``."""
+        Aq = metric.matvec(q)
+        if len(zone):
+            Jz = J[zone]
+            Aq = Aq - Jz.T @ (D[zone] * (Jz @ q))
+        return Aq - b - np.asarray(s.qfrc_constraint)

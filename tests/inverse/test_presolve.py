@@ -1,0 +1,85 @@
+"""The presolve (converter.inverse.presolve): CHOLMOD solves MuJoCo's constraint problem first and
+MuJoCo certifies the result. References: MuJoCo's own ``mj_step2`` from its default warm start, a
+fresh factorisation for the low-rank correction, and the tracker with the presolve switched off."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from converter.inverse.controls import build_control_map
+from converter.inverse.metric import MetricAssembler
+from converter.inverse.presolve import LowRankCorrected, StepPresolver
+from converter.inverse.tracker import Tracker, TrackingConfig
+from converter.sparse import SpdSolver
+
+
+def _presolved_vs_mujoco(m, d, ctrl, steps):
+    """(presolve result, MuJoCo's plain step, the warm-started step) from d's state with ctrl."""
+    work = steps.copy_data(m, d)
+    mujoco.mj_step1(m, work)
+    pre = StepPresolver(m, MetricAssembler(m), SpdSolver()).presolve(work, ctrl, work.qacc_warmstart)
+    plain, warm = steps.copy_data(m, work), steps.copy_data(m, work)
+    plain.ctrl[:] = warm.ctrl[:] = ctrl
+    warm.qacc_warmstart[:] = pre.qacc
+    mujoco.mj_step2(m, plain)
+    mujoco.mj_step2(m, warm)
+    return pre, plain, warm, work
+
+
+@pytest.mark.parametrize("fixture", ["synth", "jaw"])
+def test_presolved_step_is_mujocos_and_certified(fixture, request, steps):
+    """The presolved acceleration is MuJoCo's solution; from it MuJoCo stops at zero iterations."""
+    fx = request.getfixturevalue(fixture)
+    m, controls, d = fx[0], fx[1], fx[3]
+    rng = np.random.default_rng(2)
+    a = fx[4] + rng.uniform(0, 0.1, controls.n) if fixture == "jaw" else rng.uniform(0, 1, controls.n)
+    pre, plain, warm, work = _presolved_vs_mujoco(m, d, controls.ctrl(np.clip(a, 0, 1)), steps)
+    assert pre is not None and pre.converged
+    if fixture == "jaw":
+        assert work.nefc > 0  # the posterior-wall limit row is in play
+    # MuJoCo's own solve stops at its tolerance (1e-8 of the cost scale): ~1e-8 of the change apart
+    change = np.linalg.norm(plain.qvel - work.qvel)
+    assert np.linalg.norm(pre.qacc - plain.qacc) * m.opt.timestep <= 1e-6 * change
+    assert warm.solver_niter[0] == 0
+    assert np.linalg.norm(warm.qvel - plain.qvel) <= 1e-6 * change
+
+
+def test_low_rank_correction_equals_a_fresh_factorisation(jaw, steps):
+    """H + sum of the constraint rows' D j j' solved by Woodbury from the factor of H equals the
+    factorised sum."""
+    m, controls, sites, d, a_open = jaw
+    s = steps.copy_data(m, d)
+    s.ctrl[:] = controls.ctrl(a_open)
+    mujoco.mj_forward(m, s)
+    from converter.inverse.metric import efc_jacobian
+
+    rows = np.arange(s.nefc)
+    assert len(rows) > 0
+    asm, solver = MetricAssembler(m), SpdSolver()
+    none = asm.assemble(s, constraint_rows=np.zeros(0, int))
+    every = asm.assemble(s, constraint_rows=rows)
+    J, D = efc_jacobian(m, s), np.asarray(s.efc_D[: s.nefc])
+    rhs = np.random.default_rng(0).standard_normal((m.nv, 3))
+    added = LowRankCorrected.build(solver.factorize(none), {}, rows, np.ones(len(rows), bool), J, D)
+    np.testing.assert_allclose(added.solve(rhs), SpdSolver().solve(every, rhs), rtol=1e-9, atol=1e-12)
+    removed = LowRankCorrected.build(solver.factorize(every), {}, rows, np.zeros(len(rows), bool), J, D)
+    np.testing.assert_allclose(removed.solve(rhs), SpdSolver().solve(none, rhs), rtol=1e-9, atol=1e-12)
+
+
+def test_tracking_with_and_without_presolve_is_the_same(jaw_hyoid_handle, programs):
+    """The presolve changes where MuJoCo's solve starts, not the steps: the same tracking run to the
+    solver's tolerance, with every real step certified."""
+    h = jaw_hyoid_handle
+    m = h.model
+    controls = build_control_map(h.index, h.actuator_id, m.nu, None, bilateral=True)
+    names = ["marker_lowerincisor", "marker_ltmj", "marker_hyoidCom"]
+    sites = np.array([h.site_id[s] for s in names])
+    prog = programs.random_program(controls.n, 0.05, np.random.default_rng(5), high=0.2)
+    targets, _ = programs.forward_targets(m, controls, prog, sites, names, ["jaw", "jaw", "hyoid"], 0.05)
+    runs = {p: Tracker(m, controls, sites, targets, TrackingConfig(presolve=p)).run() for p in (True, False)}
+    on, off = runs[True], runs[False]
+    assert on.timing.n_certified == on.timing.n_tracked > 0 and off.timing.n_certified < off.timing.n_tracked
+    np.testing.assert_allclose(on.qpos, off.qpos, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(on.activations, off.activations, rtol=0, atol=1e-6)
