@@ -1,6 +1,10 @@
 """Inverse tracking (Tang 2017, eq. 2.11): per-step activation QP that makes model markers follow targets.
 
 * :mod:`~converter.inverse.controls` -- QP controls (muscles or exciter groups, bilateral option).
+* :mod:`~converter.inverse.metric` -- MuJoCo's effective metric (the Newton Hessian of a step) as a
+  sparse matrix: reference products and a cached assembly.
+* :mod:`~converter.inverse.presolve` -- each step's constraint problem solved with CHOLMOD and handed
+  to MuJoCo as a warm start it certifies at zero iterations.
 * :mod:`~converter.inverse.linearize` -- the affine map a -> next-step marker velocities from MuJoCo:
   analytic (its effective metric, one sparse factorisation) or finite differences.
 * :mod:`~converter.inverse.tracker` -- the QP loop (weights wm/wa/wd, position feedback, per-marker weights).

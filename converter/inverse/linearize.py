@@ -60,12 +60,14 @@ SuperLU), one solve per control column. ``h A^-1`` is checked against the step's
   error in the *slope* for speed (the position feedback removes what it leaves; measured in
   ``benchmarks/inverse.py``).
 
-Cost on jaw_hyoid_tongue (nv 2502; 22 controls) on the 2-core box (load < 1): base point
-(``mj_copyData`` + ``mj_step2``) 14-21 ms; a fresh ``B``: gains and moments ~2 ms, assembly ~1.3 ms
-(2-4 ms for a new sparsity pattern; the reference :func:`~converter.inverse.metric.effective_metric`
-takes ~9 ms), factor ~3.6 ms (CHOLMOD, symbolic analysis reused per pattern) or 17-45 ms (SuperLU),
-22 solves ~5 ms (CHOLMOD) or 8-35 ms (SuperLU); the finite differences below take 0.35-0.5 s for
-the same map (``benchmarks/inverse.py --compare``).
+Cost on jaw_hyoid_tongue (nv 2502; 22 controls) on the 2-core box (load < 1): base point 13-16 ms
+(the presolve: MuJoCo's terms on a scratch ~1.5 ms, metric assembly ~1.3 ms, CHOLMOD numeric
+factorisation ~4 ms with the symbolic analysis reused per pattern, Newton and Woodbury steps; then
+the certified ``mj_step2``, ~1.2 ms; without the presolve MuJoCo's own solve takes 13-15 ms); a
+fresh ``B``: gains and moments ~2 ms and 22 solves with the presolve's factor ~4.5 ms (without it,
+assembly ~1.3 ms and factorisation ~4 ms more; SuperLU: 17-45 ms for the factor, 8-35 ms for the
+solves); the finite differences below take 0.35-0.5 s for the same map
+(``benchmarks/inverse.py --compare``).
 
 :class:`FiniteDifferenceLinearizer` (``derivative = "fd"``)
 -----------------------------------------------------------
