@@ -36,6 +36,7 @@ solver, and models without the effective metric (``integrator`` other than ``"di
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 import mujoco
@@ -43,6 +44,8 @@ import numpy as np
 
 from converter.inverse.metric import MetricAssembler, efc_jacobian
 from converter.sparse import LowerCSC, SpdFactor, SpdSolver
+
+log = logging.getLogger(__name__)
 
 #: MuJoCo's tolerance on the scratch that only collects the step's terms: out of reach, so its
 #: solver stops at the first check.
@@ -126,6 +129,7 @@ class StepPresolver:
     max_iterations: int = 6
     gradient_tolerance: float = 1e-3
     stats: PresolveStats = field(default_factory=PresolveStats)
+    enabled: bool = True
     _scratch: mujoco.MjData | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -156,12 +160,24 @@ class StepPresolver:
 
     def presolve(self, data: mujoco.MjData, ctrl: np.ndarray, qacc0: np.ndarray) -> PresolveResult | None:
         """The step's acceleration from ``data`` (after ``mj_step1``) with ``ctrl``, starting at
-        ``qacc0``; ``None`` where the presolve does not apply (then let MuJoCo solve)."""
+        ``qacc0``; ``None`` where the presolve does not apply (then let MuJoCo solve).
+
+        A model on which it keeps failing (fewer than half of the first 20 calls converged) is
+        left to MuJoCo from then on: the presolve would only add its cost."""
         m = self.model
         self.stats.calls += 1
-        if not self.supported():
+        if not self.supported() or not self.enabled:
             self.stats.unsupported += 1
             return None
+        result = self._presolve(data, ctrl, qacc0)
+        if self.stats.calls >= 20 and self.stats.converged < 0.5 * self.stats.calls:
+            log.info("presolve converged in %d of %d steps: leaving the steps to MuJoCo", self.stats.converged,
+                     self.stats.calls)
+            self.enabled = False
+        return result
+
+    def _presolve(self, data: mujoco.MjData, ctrl: np.ndarray, qacc0: np.ndarray) -> PresolveResult | None:
+        m = self.model
         s = self.terms(data, ctrl)
         if not s.efm_active:
             self.stats.unsupported += 1

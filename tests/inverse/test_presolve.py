@@ -83,3 +83,14 @@ def test_tracking_with_and_without_presolve_is_the_same(jaw_hyoid_handle, progra
     assert on.timing.n_certified == on.timing.n_tracked > 0 and off.timing.n_certified < off.timing.n_tracked
     np.testing.assert_allclose(on.qpos, off.qpos, rtol=0, atol=1e-9)
     np.testing.assert_allclose(on.activations, off.activations, rtol=0, atol=1e-6)
+
+
+def test_a_presolve_that_keeps_failing_leaves_the_steps_to_mujoco(synth, steps):
+    m, controls, sites, d = synth
+    work = steps.copy_data(m, d)
+    mujoco.mj_step1(m, work)
+    never = StepPresolver(m, MetricAssembler(m), SpdSolver(), gradient_tolerance=0.0)  # cannot converge
+    results = [never.presolve(work, controls.ctrl(np.full(controls.n, 0.3)), work.qacc_warmstart) for _ in range(25)]
+    assert all(r is not None and not r.converged for r in results[:20])
+    assert not never.enabled and all(r is None for r in results[20:])
+    assert m.opt.tolerance == 1e-8  # the no-solve pass restored the model's tolerance
