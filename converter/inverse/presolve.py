@@ -20,8 +20,10 @@ sparsity pattern (:class:`converter.sparse.SpdSolver`):
 2. *Newton.* From a starting ``qacc`` (the previous step's solution, or the tracker's prediction):
    ``mj_constraintUpdate`` gives the constraint zones, forces and ``qfrc_constraint`` at that
    point; the Hessian is the metric with the rows in their quadratic zone; the gradient
-   ``A qacc - b - qfrc_constraint``; one Newton step. A step whose zones do not change is the
-   exact minimiser (the cost is quadratic within a zone), so this usually stops after one step.
+   ``A qacc - b - qfrc_constraint``; one Newton step (the cost is quadratic within a zone, so a
+   step that keeps every zone lands on the minimiser). Where a few rows changed zone (a contact
+   closing or opening), the next step uses the new zones' Hessian through a Woodbury correction
+   of the same factor. It stops when MuJoCo's own gradient test holds with a margin.
 3. *Hand-over.* The caller puts the result in ``qacc_warmstart`` and runs the real ``mj_step2``:
    MuJoCo verifies it and returns at zero iterations. The step is MuJoCo's: if the presolve is
    off in any way (a zone it got wrong, a term it missed), the certificate fails and MuJoCo's own
@@ -29,6 +31,11 @@ sparsity pattern (:class:`converter.sparse.SpdSolver`):
 
 The Hessian's factor is also the one the analytic derivative needs (``B = h A^-1 R' g E``,
 :mod:`converter.inverse.linearize`), so a refresh of ``B`` costs only its column solves.
+
+Measured on jaw_hyoid_tongue mid-/a/ (``benchmarks/inverse.py``): every base-point and real step
+certified at zero iterations, one factorisation per presolve (Woodbury steps in about half of
+them), 10-13 ms per presolve against 13-15 ms for MuJoCo's own solve, and the inverse step 44 ms
+instead of 58-70 ms (the base point's factor also serves ``B``).
 
 Not covered (``presolve`` returns ``None``; use MuJoCo's solve): elliptic friction cones, the PGS
 solver, and models without the effective metric (``integrator`` other than ``"discrete"``).
