@@ -29,6 +29,8 @@ def summary(result: TrackingResult, threshold: float = 0.01, predefined: dict[st
         "realtime_factor": round(sim_t / result.wall_s, 4) if result.wall_s > 0 else None,
         "ms_per_step": {k: round(v, 2) for k, v in result.timing.per_step_ms().items()},
         "tracked_steps": int(result.timing.n_tracked),
+        # real steps MuJoCo finished at zero solver iterations (the presolved warm start certified)
+        "certified_steps": int(result.timing.n_certified),
         "linearizations": int(result.timing.n_linearizations),
         "derivative_refreshes": int(result.timing.n_refreshes),
         "stable": bool(result.stable),

@@ -113,6 +113,7 @@ def test_track_cli_forward_then_file(tmp_path, jaw_hyoid_folder, capsys):
     assert set(res["per_part_mm"]) == {"jaw", "hyoid"}
     assert res["mean_error_mm"] < 0.3
     assert {"bi_ad", "bi_pd"} <= set(res["active_muscles"])
+    assert 0 < res["certified_steps"] <= res["tracked_steps"]  # presolved steps that MuJoCo certified
     for f in ("activations.csv", "errors.csv", "trajectory.npz", "activations.png", "errors.png", "targets.npz", "summary.json"):
         assert (out / f).is_file(), f
     head = (out / "activations.csv").read_text().splitlines()[0].split(",")
