@@ -117,6 +117,13 @@ def _add_optional_commands(sub: argparse._SubParsersAction) -> None:
         mod.add_commands(sub)
 
 
+#: The two warnings MuJoCo 4.0.1 raises on most steps of a flex model under ``integrator="discrete"``
+#: when its block-preconditioned M + K solve (which only seeds the Newton solve) hits the iteration
+#: cap; the second is the first reported as a singular inertia.
+_FLEX_PRECONDITIONER_WARNINGS = ("Flex stiffness is too ill-conditioned",
+                                 "Inertia matrix is too close to singular, or the effective-metric solve")
+
+
 def _quiet_mujoco_warnings() -> None:
     """Print each kind of MuJoCo warning once, on one line (run summaries count them all).
 
@@ -129,11 +136,19 @@ def _quiet_mujoco_warnings() -> None:
     seen: set[str] = set()
 
     def handler(message: str) -> None:
-        key = message.split(":")[0][:60]
+        text = message.strip()
+        if text.startswith(_FLEX_PRECONDITIONER_WARNINGS):
+            key = "flex preconditioner"
+            line = ("frankmj: MuJoCo reports that the M+K solve seeding its Newton solve stopped "
+                    "under-converged (its 'ill-conditioned flex stiffness' and 'inertia close to "
+                    "singular' warnings). Expected for soft-tissue models and harmless: the Newton "
+                    "solve still converges (README, Speed). Shown once.")
+        else:
+            key = text.split(":")[0][:60]
+            line = f"frankmj: MuJoCo warning (shown once): {text.split('. ')[0]}"
         if key not in seen:
             seen.add(key)
-            first = message.strip().split(". ")[0]
-            print(f"frankmj: MuJoCo warning (shown once): {first}", file=sys.stderr)
+            print(line, file=sys.stderr)
 
     mujoco.set_mju_user_warning(handler)
 

@@ -81,3 +81,26 @@ def test_export_subject_path_errors(tmp_path, capsys):
     rc = main(["export-mjcf", "--subject", str(tmp_path / "nowhere"), "--out", str(tmp_path / "m")])
     err = capsys.readouterr().err
     assert rc == 2 and "subject.toml" in err and not (tmp_path / "m").exists()
+
+
+def test_flex_preconditioner_warnings_are_explained_once(capsys):
+    """MuJoCo's two warnings for the under-converged M + K seed solve print as one explained line."""
+    import mujoco
+
+    from converter.cli import _quiet_mujoco_warnings
+
+    before = mujoco.get_mju_user_warning()
+    _quiet_mujoco_warnings()
+    try:
+        warn = mujoco.get_mju_user_warning()
+        for _ in range(3):
+            warn("Flex stiffness is too ill-conditioned for the effective-metric block preconditioner: x")
+            warn("Inertia matrix is too close to singular, or the effective-metric solve failed to converge, "
+                 "at DOF 1143. Check model.")
+        warn("Nan, Inf or huge value in QACC at DOF 3. The simulation is unstable.")
+    finally:
+        mujoco.set_mju_user_warning(before)
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2
+    assert "harmless" in err[0] and "Newton solve still converges" in err[0]
+    assert err[1].startswith("frankmj: MuJoCo warning (shown once): Nan, Inf or huge value in QACC")
