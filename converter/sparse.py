@@ -22,6 +22,10 @@ from scipy.sparse.linalg import SuperLU, splu
 FACTOR_BACKENDS = ("auto", "cholmod", "splu")
 
 
+class NotPositiveDefinite(ValueError):
+    """The Cholesky factorisation met a non-positive pivot."""
+
+
 def factor_spd(a: sp.spmatrix) -> SuperLU:
     """SuperLU factorisation of the sparse SPD matrix ``a`` (symmetric mode; ``.solve(b)`` solves)."""
     return splu(sp.csc_matrix(a), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
@@ -108,7 +112,11 @@ class SpdSolver:
 
     def factorize(self, a: LowerCSC) -> SpdFactor:
         """The Cholesky (or LU) factor of A. With CHOLMOD the factor object is shared by every matrix
-        of A's pattern: it stays valid until the next :meth:`factorize` of that pattern."""
+        of A's pattern: it stays valid until the next :meth:`factorize` of that pattern.
+
+        Raises:
+            NotPositiveDefinite: (CHOLMOD) A is not positive definite.
+        """
         t0 = time.perf_counter()
         if self.backend == "cholmod":
             handle = self._cholmod(a)
@@ -139,7 +147,10 @@ class SpdSolver:
             self._cache[a.pattern] = (A, F)
             while len(self._cache) > self.max_patterns:
                 self._cache.popitem(last=False)
-        chm.numeric(A, F)
+        try:
+            chm.numeric(A, F)
+        except ArithmeticError as exc:  # CHOLMOD reports the column of the failing pivot
+            raise NotPositiveDefinite(f"matrix not positive definite (pivot {exc})") from None
         return F
 
 

@@ -38,7 +38,9 @@ them), 10-13 ms per presolve against 13-15 ms for MuJoCo's own solve, and the in
 instead of 58-70 ms (the base point's factor also serves ``B``).
 
 Not covered (``presolve`` returns ``None``; use MuJoCo's solve): elliptic friction cones, the PGS
-solver, and models without the effective metric (``integrator`` other than ``"discrete"``).
+solver, models without the effective metric (``integrator`` other than ``"discrete"``), and models
+whose step Hessian is not positive definite as assembled (MuJoCo clamps such pivots; an inverted
+element can cause it): the presolver then switches itself off.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ import mujoco
 import numpy as np
 
 from converter.inverse.metric import MetricAssembler, efc_jacobian
-from converter.sparse import LowerCSC, SpdFactor, SpdSolver
+from converter.sparse import LowerCSC, NotPositiveDefinite, SpdFactor, SpdSolver
 
 log = logging.getLogger(__name__)
 
@@ -216,7 +218,15 @@ class StepPresolver:
                 # a Newton step with the Hessian of this zone, factorised
                 fzone, low_rank = zone, {}
                 metric = self.assembler.assemble(s, constraint_rows=zone)
-                factor = self.solver.factorize(metric)
+                try:
+                    factor = self.solver.factorize(metric)
+                except NotPositiveDefinite as exc:
+                    # a model property (e.g. an inverted element's stiffness): MuJoCo's own
+                    # factorisation clamps such pivots; leave this model's steps to it
+                    log.info("presolve disabled: the step's Hessian is %s", exc)
+                    self.enabled = False
+                    self.stats.unsupported += 1
+                    return None
                 g = self._gradient(metric, fzone, J, D, b, s, q)
                 steps += 1
                 q = q - factor.solve(g)

@@ -42,7 +42,8 @@ from converter.errors import InputError
 from converter.mjcf import contacts as mj_contacts
 from converter.mjcf import material as mj_material
 from converter.mjcf import muscles as mj_muscles
-from converter.mjcf.tetsplit import split_to_tets
+from converter.mjcf.tetsplit import TetSplit, split_to_tets
+from converter.registration.elements import degenerate
 from converter.template.model import (
     BodyPoint,
     EmbeddedPoint,
@@ -292,23 +293,36 @@ def _add_node_bodies(spec: mujoco.MjSpec, part: SoftPart, free: list[int], nodes
         spec.attach(sub, frame=spec.worldbody.add_frame(), prefix=prefix)
 
 
+def flex_tets(name: str, split: TetSplit) -> tuple[np.ndarray, str | None]:
+    """The tets of ``split`` a flex can start from, and a note naming those dropped (or None).
+
+    A flex must not start inverted or flat: a flat tet gets a stiffness ~1/volume (1e41 N/m for the
+    FRANK soft palate's flat source tet, mean ratio 5e-9), which freezes its vertices and ruins the
+    conditioning of every step. Dropped: non-positive tets (the rare element with no positive split,
+    one distorted face wedge), tets with mean ratio <= 1e-9, and degenerate ones by the project's
+    one rule (:func:`converter.registration.elements.degenerate`, 1e-6 of the median volume).
+
+    Raises:
+        InputError: the dropped tets hold more than 0.01 % of the part's volume.
+    """
+    bad = (split.tet_volume <= 0) | (split.tet_eta <= 1e-9) | degenerate(split.tet_volume)
+    if not bad.any():
+        return split.tets, None
+    lost = float(np.abs(split.tet_volume[bad]).sum() / np.abs(split.tet_volume).sum())
+    if lost > 1e-4:
+        raise InputError(f"soft part '{name}': {int(bad.sum())} tets of the simulation split are "
+                         f"inverted or flat ({lost:.2%} of the volume)")
+    return split.tets[~bad], (f"{name}: dropped {int(bad.sum())} inverted or flat tets of degenerate or "
+                              f"distorted source elements ({lost:.1e} of the volume)")
+
+
 def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts: WriterOptions,
                    index: ModelIndex) -> dict[int, tuple[str, np.ndarray]]:
     """Add one soft part as a flex; returns node -> (body name, body-local position) for every node."""
     split = split_to_tets(part.nodes, part.cells)
-    tets = split.tets
-    bad = (split.tet_volume <= 0) | (split.tet_eta <= 1e-9)
-    if bad.any():
-        # A flex must not start inverted. Degenerate source elements (a flat palate tet) and the rare
-        # element with no positive split (one distorted face wedge) lose those tets; refuse if that
-        # removes more than 0.01 % of the part's volume.
-        lost = float(np.abs(split.tet_volume[bad]).sum() / np.abs(split.tet_volume).sum())
-        if lost > 1e-4:
-            raise InputError(f"soft part '{part.name}': {int(bad.sum())} tets of the simulation split are "
-                             f"inverted ({lost:.2%} of the volume)")
-        tets = tets[~bad]
-        index.notes.append(f"{part.name}: dropped {int(bad.sum())} non-positive tets of degenerate or distorted "
-                           f"source elements ({lost:.1e} of the volume)")
+    tets, note = flex_tets(part.name, split)
+    if note:
+        index.notes.append(note)
     nodes = split.all_nodes(part.nodes)  # Steiner points, if any, follow the input nodes
     masses = _lumped_masses(nodes, tets, part.material.density)
     owner: dict[int, tuple[str, np.ndarray]] = {}

@@ -330,3 +330,27 @@ def test_face_split() -> None:
     chk = oriented_face_check(sp.tets)
     nq, nt = boundary_quads_and_tris(mesh.cells)
     assert chk["over"] == 0 and chk["same_side"] == 0 and chk["boundary"] == 2 * nq + nt
+
+
+def test_writer_drops_flat_tets_and_names_them() -> None:
+    """A flat source tet (volume 1e-13 of its neighbours', like the FRANK soft palate's) is kept out
+    of the flex and named in a note; a sound split is kept whole."""
+    from converter.mjcf.writer import flex_tets
+
+    # a 4 x 4 x 4 block of unit cubes as tets (6 per cube) plus one flat tet on four nodes of a face
+    g = np.arange(5)
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3).astype(float)
+    idx = lambda i, j, k: (i * 5 + j) * 5 + k  # noqa: E731
+    hexes = np.array([[idx(i, j, k), idx(i + 1, j, k), idx(i + 1, j + 1, k), idx(i, j + 1, k),
+                       idx(i, j, k + 1), idx(i + 1, j, k + 1), idx(i + 1, j + 1, k + 1), idx(i, j + 1, k + 1)]
+                      for i in range(4) for j in range(4) for k in range(4)])
+    flat = len(x)
+    x = np.vstack([x, [[0.5, 0.5, 1e-13]]])  # a node just off the z = 0 face: the tet below is flat
+    tet = np.array([[idx(0, 0, 0), idx(1, 0, 0), idx(0, 1, 0), flat]])
+    split = TS.split_to_tets(x, {"hex": hexes, "tet": tet})
+    tets, note = flex_tets("block", split)
+    assert len(tets) == len(split.tets) - 1 and flat not in tets
+    assert note is not None and note.startswith("block: dropped 1 inverted or flat")
+    good = TS.split_to_tets(x[:-1], {"hex": hexes})
+    kept, none = flex_tets("block", good)
+    assert none is None and np.array_equal(kept, good.tets)
