@@ -221,6 +221,9 @@ class FiniteDifferenceLinearizer:
         """``qacc_warmstart`` for the real step with controls ``a``: the map's prediction."""
         return (amap.predict_qvel(a) - data.qvel) / float(self.model.opt.timestep)
 
+    def observe(self, data: mujoco.MjData) -> None:
+        """Called after the real step (nothing to record here)."""
+
 
 # ---------------------------------------------------------------------------------------------
 # Analytic map from MuJoCo's effective metric (module docstring)
@@ -378,6 +381,7 @@ class AnalyticLinearizer:
     _assembler: MetricAssembler | None = field(default=None, init=False, repr=False)
     _solver: SpdSolver | None = field(default=None, init=False, repr=False)
     _presolver: StepPresolver | None = field(default=None, init=False, repr=False)
+    _awaiting_record: bool = field(default=False, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.reuse < 1:
@@ -429,6 +433,8 @@ class AnalyticLinearizer:
             s.qacc_warmstart[:] = pre.qacc
         mujoco.mj_step2(m, s)
         qvel0 = s.qvel.copy()
+        if pre is not None:
+            self._presolver.record(s)
         certified = pre is not None and pre.converged and int(s.solver_niter[0]) == 0
         self.certified += int(certified)
         t.base_s = time.perf_counter() - tic
@@ -451,7 +457,14 @@ class AnalyticLinearizer:
         if self._presolver is None:
             return predicted
         pre = self._presolver.presolve(data, self.controls.ctrl(a), predicted)
+        self._awaiting_record = pre is not None
         return predicted if pre is None else pre.qacc
+
+    def observe(self, data: mujoco.MjData) -> None:
+        """Called after the real step started at :meth:`warm_start`: whether MuJoCo certified it."""
+        if self._presolver is not None and self._awaiting_record:
+            self._presolver.record(data)
+        self._awaiting_record = False
 
 
 def make_linearizer(model: mujoco.MjModel, site_ids: np.ndarray, controls: ControlMap, config):

@@ -111,6 +111,8 @@ class PresolveStats:
     newton_steps: int = 0
     low_rank_steps: int = 0
     converged: int = 0
+    recorded: int = 0  # steps whose outcome the caller reported (:meth:`StepPresolver.record`)
+    certified: int = 0  # ... of which MuJoCo finished at zero iterations
 
 
 @dataclass
@@ -171,19 +173,26 @@ class StepPresolver:
         """The step's acceleration from ``data`` (after ``mj_step1``) with ``ctrl``, starting at
         ``qacc0``; ``None`` where the presolve does not apply (then let MuJoCo solve).
 
-        A model on which it keeps failing (fewer than half of the first 20 calls converged) is
-        left to MuJoCo from then on: the presolve would only add its cost."""
+        A model on which it keeps failing is left to MuJoCo from then on, since the presolve would
+        only add its cost: after 20 calls, when fewer than half converged or (as reported through
+        :meth:`record`) fewer than half of the steps were certified by MuJoCo."""
         m = self.model
         self.stats.calls += 1
         if not self.supported() or not self.enabled:
             self.stats.unsupported += 1
             return None
         result = self._presolve(data, ctrl, qacc0)
-        if self.stats.calls >= 20 and self.stats.converged < 0.5 * self.stats.calls:
-            log.info("presolve converged in %d of %d steps: leaving the steps to MuJoCo", self.stats.converged,
-                     self.stats.calls)
+        worst = min(self.stats.converged, self.stats.certified if self.stats.recorded else self.stats.converged)
+        if self.stats.calls >= 20 and worst < 0.5 * self.stats.calls:
+            log.info("presolve converged in %d and was certified in %d of %d steps: leaving the steps to MuJoCo",
+                     self.stats.converged, self.stats.certified, self.stats.calls)
             self.enabled = False
         return result
+
+    def record(self, data: mujoco.MjData) -> None:
+        """Note whether MuJoCo certified the presolved start of the step just finished in ``data``."""
+        self.stats.recorded += 1
+        self.stats.certified += int(int(data.solver_niter[0]) == 0)
 
     def _presolve(self, data: mujoco.MjData, ctrl: np.ndarray, qacc0: np.ndarray) -> PresolveResult | None:
         m = self.model

@@ -342,6 +342,8 @@ class Tracker:
                 J = self.linearizer.last_jacobian
                 mujoco.mj_step2(m, d)
                 timing.n_certified += int(d.solver_niter[0] == 0)
+                if lin.B is not None:
+                    self.linearizer.observe(d)
                 pred_err = float(np.abs(J @ d.qvel - v_pred).max())
                 if pred_err > cfg.reuse_tolerance and hasattr(self.linearizer, "invalidate"):
                     self.linearizer.invalidate()  # a reused slope mispredicted: refactor at the next step

@@ -94,3 +94,18 @@ def test_a_presolve_that_keeps_failing_leaves_the_steps_to_mujoco(synth, steps):
     assert all(r is not None and not r.converged for r in results[:20])
     assert not never.enabled and all(r is None for r in results[20:])
     assert m.opt.tolerance == 1e-8  # the no-solve pass restored the model's tolerance
+
+
+def test_a_presolve_mujoco_does_not_certify_is_switched_off(synth, steps):
+    """Converged by its own test but not certified by MuJoCo (as on a model whose step MuJoCo does
+    not converge): after 20 steps the presolver leaves the steps to MuJoCo."""
+    m, controls, sites, d = synth
+    work = steps.copy_data(m, d)
+    mujoco.mj_step1(m, work)
+    p = StepPresolver(m, MetricAssembler(m), SpdSolver())
+    uncertified = steps.copy_data(m, work)
+    uncertified.solver_niter[0] = 3  # what the caller's finished step would report
+    for _ in range(20):
+        assert p.presolve(work, controls.ctrl(np.full(controls.n, 0.3)), work.qacc_warmstart) is not None
+        p.record(uncertified)
+    assert not p.enabled and p.presolve(work, controls.ctrl(np.full(controls.n, 0.3)), work.qacc_warmstart) is None
