@@ -82,6 +82,9 @@ def print_summary(result: dict, out: str | Path) -> None:
             print(f"  {k[:-2]}: {[round(v * 1e3, 2) for v in result[k]]} mm (x posterior, y right, z up)")
     if result.get("dropped_absent_muscles"):
         print(f"  not in this model, dropped: {', '.join(result['dropped_absent_muscles'])}")
+    if result.get("steps_at_iteration_cap"):
+        print(f"  warning: {result['steps_at_iteration_cap']} steps ended at the solver's iteration cap without "
+              f"converging; the motion depends on opt.iterations (README, Speed: known limitation)")
     print(f"  wrote {out}/trajectory.npz, summary.json" + (", " + ", ".join(Path(p).name for p in result["images"]) if result.get("images") else ""))
 
 

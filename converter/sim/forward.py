@@ -44,6 +44,7 @@ class Trajectory:
     site_names: list[str]
     wall_s: float
     warnings: dict[str, int]
+    steps_at_iteration_cap: int = 0  # steps whose constraint solve ran to opt.iterations (not converged)
 
     def save(self, path) -> None:
         np.savez_compressed(path, time=self.time, qpos=self.qpos, ctrl=self.ctrl, activations=self.ctrl,
@@ -95,6 +96,16 @@ def _warnings(d: mujoco.MjData) -> dict[str, int]:
     return {mujoco.mjtWarning(i).name: int(d.warning[i].number) for i in range(int(mujoco.mjtWarning.mjNWARNING))}
 
 
+def stopped_at_cap(m: mujoco.MjModel, d: mujoco.MjData) -> bool:
+    """Whether the last step's constraint solve ran to ``opt.iterations`` without meeting either of
+    MuJoCo's stopping tests (scaled cost improvement or gradient below ``opt.tolerance``)."""
+    n = int(d.solver_niter[0])
+    if n < m.opt.iterations or n == 0:
+        return False
+    last = d.solver[min(n, mujoco.mjNSOLVER) - 1]
+    return bool(last.improvement >= m.opt.tolerance and last.gradient >= m.opt.tolerance)
+
+
 def simulate(h: ModelHandle, program: ActivationProgram, *, record_every: int = 1,
              progress: Callable[[float], None] | None = None) -> Trajectory:
     """Run ``program`` from the model's rest state to ``program.protocol.end``."""
@@ -120,10 +131,12 @@ def simulate(h: ModelHandle, program: ActivationProgram, *, record_every: int = 
     mujoco.mj_forward(m, d)
     record()
     warn0 = _warnings(d)
+    at_cap = 0
     t0 = time.perf_counter()
     for k in range(n_steps):
         d.ctrl[:] = program.controls(d.time + m.opt.timestep)
         mujoco.mj_step(m, d)
+        at_cap += int(stopped_at_cap(m, d))
         if not np.isfinite(d.qpos).all():
             break
         if (k + 1) % record_every == 0 or k == n_steps - 1:
@@ -135,7 +148,7 @@ def simulate(h: ModelHandle, program: ActivationProgram, *, record_every: int = 
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, i) or f"site{i}" for i in range(m.nsite)]
     return Trajectory(np.array(frames["time"]), np.array(frames["qpos"]), np.array(frames["ctrl"]),
                       np.array(frames["force"]), np.array(frames["len"]), np.array(frames["site"]),
-                      np.array(frames["vert"]), names, wall, {k: v for k, v in warns.items() if v})
+                      np.array(frames["vert"]), names, wall, {k: v for k, v in warns.items() if v}, at_cap)
 
 
 def summary(h: ModelHandle, traj: Trajectory, program: ActivationProgram) -> dict:
@@ -155,6 +168,9 @@ def summary(h: ModelHandle, traj: Trajectory, program: ActivationProgram) -> dic
         "activations": program.used,
         "dropped_absent_muscles": program.dropped,
         "warnings": traj.warnings,
+        # steps whose constraint solve stopped at opt.iterations without converging (README, Speed:
+        # the full template); 0 on the part models
+        "steps_at_iteration_cap": int(traj.steps_at_iteration_cap),
     }
     for key, site in (("incisor_displacement_m", "marker_lowerincisor"),
                       ("tongue_dorsum_displacement_m", "tongue_n869")):

@@ -36,6 +36,7 @@ def test_simulate_json_contract_images_and_timestep(jht_folder, tmp_path, capsys
     res = json.loads(capsys.readouterr().out)
     assert rc == 0 and JSON_KEYS <= set(res)
     assert res["stable"] and res["inverted_tets"] == 0 and res["timestep_s"] == 0.01
+    assert res["steps_at_iteration_cap"] == 0  # every step's Newton solve converged within the cap
     assert res["t_end"] == pytest.approx(0.4)
     assert res["incisor_displacement_m"][2] < -3e-3  # /a/ opens the jaw at dt 10 ms too
     traj = np.load(out / "trajectory.npz")

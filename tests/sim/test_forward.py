@@ -43,6 +43,24 @@ def test_vowel_a_opens_jaw_and_lowers_dorsum(handle):
     assert out["incisor_displacement_m"][2] < -3e-3  # incisor moves down by more than 3 mm
     assert out["tongue_dorsum_displacement_m"][2] < -1e-3  # dorsum lowered
     assert out["condyle_guide_error_max_m"] < 0.5e-3
+    assert out["steps_at_iteration_cap"] == 0
+
+
+def test_steps_at_the_iteration_cap_are_counted(handle):
+    """A cap the Newton solve cannot meet (one iteration where /a/ needs up to three) is reported;
+    steps that met MuJoCo's stopping test within it are not."""
+    scenario = load_scenario(SCENARIOS / "vowel_a.toml")
+    program = compile_program(scenario, handle.index, handle.actuator_id, handle.model.nu)
+    program = ActivationProgram(Protocol(0.0, 0.05, 0.1), program.target, program.used, program.dropped)
+    m = handle.model
+    saved = m.opt.iterations
+    try:
+        m.opt.iterations = 1
+        capped = simulate(handle, program)
+    finally:
+        m.opt.iterations = saved
+    n = len(capped.time) - 1
+    assert 0 < capped.steps_at_iteration_cap <= n
 
 
 def test_scenario_validation(tmp_path, handle):
