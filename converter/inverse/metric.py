@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -48,17 +49,24 @@ def check_metric_model(model: mujoco.MjModel, data: mujoco.MjData) -> None:
         raise ValueError("the analytic derivative needs the Newton or CG solver (use derivative = 'fd')")
 
 
+def _row_gather(rownnz, rowadr, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lengths, source index) packing rows ``sel`` of one of MuJoCo's row-compressed arrays (rows
+    may be stored anywhere): position k of the packed rows reads MuJoCo's entry rowadr[row] + (k -
+    start of row in the packing)."""
+    sel = np.asarray(sel, np.int64)
+    nnz = np.asarray(rownnz, np.int64)[sel]
+    off = np.zeros(len(sel) + 1, np.int64)
+    np.cumsum(nnz, out=off[1:])
+    return nnz, np.repeat(np.asarray(rowadr, np.int64)[sel] - off[:-1], nnz) + np.arange(off[-1], dtype=np.int64)
+
+
 def csr_from_mujoco(nrow: int, ncol: int, val, rownnz, rowadr, colind):
     """A scipy CSR matrix from one of MuJoCo's row-compressed arrays (rows may be stored anywhere)."""
     from scipy import sparse
 
-    rownnz = np.asarray(rownnz[:nrow], np.int64)
-    rowadr = np.asarray(rowadr[:nrow], np.int64)
-    total = int(rownnz.sum())
+    nnz, src = _row_gather(rownnz, rowadr, np.arange(nrow))
     indptr = np.zeros(nrow + 1, np.int64)
-    np.cumsum(rownnz, out=indptr[1:])
-    # position k of the packed result reads MuJoCo's entry rowadr[row] + (k - indptr[row])
-    src = np.repeat(rowadr - indptr[:-1], rownnz) + np.arange(total, dtype=np.int64)
+    np.cumsum(nnz, out=indptr[1:])
     return sparse.csr_matrix((np.asarray(val)[src], np.asarray(colind)[src], indptr), shape=(nrow, ncol))
 
 
@@ -109,22 +117,23 @@ def moment_matrix(model: mujoco.MjModel, data: mujoco.MjData):
     Needs one output row per actuator (``actuator_outnum == 1``, true for joint and tendon
     transmissions); other models raise ``ValueError`` (use ``derivative = 'fd'``).
     """
+    check_moment_layout(model, data)
+    return csr_from_mujoco(model.nu, model.nv, data.actuator_moment, data.moment_rownnz, data.moment_rowadr,
+                           data.moment_colind)
+
+
+def check_moment_layout(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Raise ``ValueError`` unless ``d.actuator_moment`` has one row per actuator (see :func:`moment_matrix`)."""
     m = model
     if len(data.moment_rownnz) != m.nu or np.any(np.asarray(m.actuator_outnum) != 1) \
             or np.any(np.asarray(m.actuator_outadr) != np.arange(m.nu)):
         raise ValueError("the analytic derivative needs one moment row per actuator (use derivative = 'fd')")
-    return csr_from_mujoco(model.nu, model.nv, data.actuator_moment, data.moment_rownnz, data.moment_rowadr,
-                           data.moment_colind)
 
 
 
 def _gather_rows(sel: np.ndarray, rownnz, rowadr, colind, val) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(lengths, columns, values) of the rows ``sel`` of one of MuJoCo's row-compressed arrays."""
-    sel = np.asarray(sel, np.int64)
-    nnz = np.asarray(rownnz, np.int64)[sel]
-    off = np.zeros(len(sel) + 1, np.int64)
-    np.cumsum(nnz, out=off[1:])
-    idx = np.repeat(np.asarray(rowadr, np.int64)[sel] - off[:-1], nnz) + np.arange(off[-1], dtype=np.int64)
+    nnz, idx = _row_gather(rownnz, rowadr, sel)
     return nnz, np.asarray(colind)[idx].astype(np.int64), np.asarray(val, float)[idx]
 
 
@@ -165,7 +174,7 @@ def rank_one_rows(model: mujoco.MjModel, data: mujoco.MjData, constraint_rows: n
         ln, c, v = _gather_rows(tid, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind, d.ten_J)
         out.add(ln, c, v, np.asarray(d.efm_ts[: d.nefmT], float))
     if d.nefmA:
-        moment_matrix(m, d)  # checks the one-row-per-actuator layout
+        check_moment_layout(m, d)
         aid = np.asarray(d.efm_aid[: d.nefmA], np.int64)
         ln, c, v = _gather_rows(aid, d.moment_rownnz, d.moment_rowadr, d.moment_colind, d.actuator_moment)
         out.add(ln, c, v, np.asarray(d.efm_as[: d.nefmA], float))
@@ -255,6 +264,15 @@ def _lower_pairs(lengths: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.
     return row[keep], a[keep], b[keep]
 
 
+class _FlexStructure(NamedTuple):
+    """MuJoCo's CSR structure of the flex block and its lower entries (rows, cols, gather index)."""
+
+    rownnz: np.ndarray
+    rowadr: np.ndarray
+    colind: np.ndarray  # the used part of efm_K_colind
+    lower: tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 @dataclass
 class _Pattern:
     """One sparsity pattern of the metric and the scatter of the raw entries onto it."""
@@ -284,36 +302,33 @@ class MetricAssembler:
     _patterns: OrderedDict = field(default_factory=OrderedDict, init=False, repr=False)
     _pattern_ids: dict = field(default_factory=dict, init=False, repr=False)
     _fixed: tuple | None = field(default=None, init=False, repr=False)
-    _k_struct: tuple | None = field(default=None, init=False, repr=False)
+    _k_struct: _FlexStructure | None = field(default=None, init=False, repr=False)
     _k_version: int = field(default=0, init=False, repr=False)
 
     def __post_init__(self) -> None:
         m = self.model
-        nnz, cols, _ = _gather_rows(np.arange(m.nv), m.M_rownnz, m.M_rowadr, m.M_colind, np.zeros(m.nC))
+        nnz, self._m_idx = _row_gather(m.M_rownnz, m.M_rowadr, np.arange(m.nv))
         self._m_rows = np.repeat(np.arange(m.nv, dtype=np.int64), nnz)
-        self._m_cols = cols
-        off = np.zeros(m.nv + 1, np.int64)
-        np.cumsum(nnz, out=off[1:])
-        self._m_idx = np.repeat(np.asarray(m.M_rowadr, np.int64) - off[:-1], nnz) + np.arange(off[-1])
+        self._m_cols = np.asarray(m.M_colind, np.int64)[self._m_idx]
 
     def _flex_block(self, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(rows, cols, gather index into ``d.efm_K_val``) of the flex block's lower entries."""
+        """(rows, cols, gather index into ``d.efm_K_val``) of the flex block's lower entries, kept
+        while MuJoCo's CSR structure of the block (``efm_K_rownnz/rowadr/colind``) is unchanged."""
         nv = self.model.nv
-        struct = (np.asarray(d.efm_K_rownnz[:nv]).copy(), np.asarray(d.efm_K_rowadr[:nv]).copy())
-        if self._k_struct is not None and all(np.array_equal(a, b) for a, b in zip(struct, self._k_struct[:2])) \
-                and np.array_equal(np.asarray(d.efm_K_colind[: self._k_struct[2]]), self._k_struct[3]):
-            return self._k_struct[4]
-        nnz = struct[0].astype(np.int64)
-        off = np.zeros(nv + 1, np.int64)
-        np.cumsum(nnz, out=off[1:])
-        idx = np.repeat(struct[1].astype(np.int64) - off[:-1], nnz) + np.arange(off[-1], dtype=np.int64)
+        rownnz, rowadr = np.asarray(d.efm_K_rownnz[:nv]), np.asarray(d.efm_K_rowadr[:nv])
+        held = self._k_struct
+        if held is not None and np.array_equal(rownnz, held.rownnz) and np.array_equal(rowadr, held.rowadr) \
+                and np.array_equal(np.asarray(d.efm_K_colind[: len(held.colind)]), held.colind):
+            return held.lower
+        nnz, idx = _row_gather(rownnz, rowadr, np.arange(nv))
         rows = np.repeat(np.arange(nv, dtype=np.int64), nnz)
         cols = np.asarray(d.efm_K_colind, np.int64)[idx]
         low = rows >= cols
         used = int(idx.max()) + 1 if len(idx) else 0
-        self._k_struct = (*struct, used, np.asarray(d.efm_K_colind[:used]).copy(), (rows[low], cols[low], idx[low]))
+        self._k_struct = _FlexStructure(rownnz.copy(), rowadr.copy(), np.asarray(d.efm_K_colind[:used]).copy(),
+                                        (rows[low], cols[low], idx[low]))
         self._k_version += 1
-        return self._k_struct[4]
+        return self._k_struct.lower
 
     def assemble(self, data: mujoco.MjData, constraint_rows: np.ndarray | None = None) -> LowerCSC:
         """The metric at ``data`` (a finished ``mj_step2`` or ``mj_forward``; or any data whose
