@@ -182,8 +182,9 @@ class StepPresolver:
             self.stats.unsupported += 1
             return None
         result = self._presolve(data, ctrl, qacc0)
-        worst = min(self.stats.converged, self.stats.certified if self.stats.recorded else self.stats.converged)
-        if self.stats.calls >= 20 and worst < 0.5 * self.stats.calls:
+        st = self.stats
+        successes = min(st.converged, st.certified) if st.recorded else st.converged
+        if st.calls >= 20 and successes < 0.5 * st.calls:
             log.info("presolve converged in %d and was certified in %d of %d steps: leaving the steps to MuJoCo",
                      self.stats.converged, self.stats.certified, self.stats.calls)
             self.enabled = False
@@ -208,10 +209,17 @@ class StepPresolver:
         quadratic = int(mujoco.mjtConstraintState.mjCNSTRSTATE_QUADRATIC)
         gtol = self.gradient_tolerance * float(m.opt.tolerance) * m.stat.meaninertia * max(1, m.nv)
         q = np.asarray(qacc0, float).copy()
-        metric = factor = fzone = None
+        metric = factor = fzone = g = None
         steps = 0
         converged = False
         low_rank: dict[int, np.ndarray] = {}  # row -> H^-1 (sqrt(D) j) with H the factorised metric
+
+        def hessian(zone: np.ndarray, changed: np.ndarray) -> SpdFactor | LowRankCorrected:
+            """The Hessian of ``zone``: the factor, or its Woodbury correction for the ``changed`` rows."""
+            if not len(changed):
+                return factor
+            return LowRankCorrected.build(factor, low_rank, changed, np.isin(changed, zone), J, D)
+
         for _ in range(self.max_iterations):
             mujoco.mj_constraintUpdate(m, s, J @ q - aref if n else np.zeros(0), None, 0)
             zone = np.flatnonzero(np.asarray(s.efc_state[:n]) == quadratic)
@@ -220,12 +228,12 @@ class StepPresolver:
                 if np.linalg.norm(g) <= gtol:
                     converged = True
                     break
-                changed = None if fzone is None else np.setxor1d(zone, fzone)
+            changed = zone if fzone is None else np.setxor1d(zone, fzone)
             if factor is None or len(changed) > self.max_low_rank:
                 if steps == self.max_newton_steps:
                     break
                 # a Newton step with the Hessian of this zone, factorised
-                fzone, low_rank = zone, {}
+                fzone, low_rank, changed = zone, {}, np.zeros(0, np.int64)
                 metric = self.assembler.assemble(s, constraint_rows=zone)
                 try:
                     factor = self.solver.factorize(metric)
@@ -236,23 +244,18 @@ class StepPresolver:
                     self.enabled = False
                     self.stats.unsupported += 1
                     return None
-                g = self._gradient(metric, fzone, J, D, b, s, q)
+                if g is None:  # the first step: no metric to take the gradient from before
+                    g = self._gradient(metric, fzone, J, D, b, s, q)
                 steps += 1
-                q = q - factor.solve(g)
             else:
                 # the zones of a few rows changed: the Newton step of the new zones by Woodbury
-                corrected = LowRankCorrected.build(factor, low_rank, changed, np.isin(changed, zone), J, D) \
-                    if len(changed) else factor
-                q = q - corrected.solve(g)
                 self.stats.low_rank_steps += 1
+            q = q - hessian(zone, changed).solve(g)
         self.stats.newton_steps += steps
         self.stats.converged += int(converged)
         if metric is None:  # max_newton_steps == 0
             return None
-        final = factor
-        if converged and not np.array_equal(zone, fzone):
-            changed = np.setxor1d(zone, fzone)
-            final = LowRankCorrected.build(factor, low_rank, changed, np.isin(changed, zone), J, D)
+        final = hessian(zone, np.setxor1d(zone, fzone)) if converged else factor
         return PresolveResult(q, metric, final, steps, converged)
 
     @staticmethod
