@@ -112,7 +112,7 @@ def run_one(handle, scn, targets, controls, program, *, derivative: str, reuse: 
         "linearizations": res.timing.n_linearizations, "derivative_refreshes": res.timing.n_refreshes,
         # steps MuJoCo finished at zero solver iterations (the presolved warm start certified)
         "certified_steps": {"real": res.timing.n_certified, "base": int(getattr(lin, "certified", 0))},
-        "presolve": vars(lin._presolver.stats) if getattr(lin, "_presolver", None) is not None else None,
+        "presolve": vars(lin.presolve_stats) if getattr(lin, "presolve_stats", None) is not None else None,
         "realtime_factor": round(1e3 * h / ms["total"], 4),
         # the same from the process CPU time of the whole loop (recording included): what an idle
         # machine would give, less sensitive to the other jobs on a shared box

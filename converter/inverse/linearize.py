@@ -94,7 +94,7 @@ import numpy as np
 
 from converter.inverse.controls import ControlMap
 from converter.inverse.metric import MetricAssembler, moment_matrix
-from converter.inverse.presolve import LowRankCorrected, StepPresolver
+from converter.inverse.presolve import LowRankCorrected, PresolveStats, StepPresolver
 from converter.sparse import FACTOR_BACKENDS, SpdFactor, SpdSolver
 
 
@@ -117,6 +117,10 @@ class AffineMap:
         if self.B is None or self.qvel0 is None:
             raise ValueError("this map was built without joint-space columns")
         return self.qvel0 + self.B @ (np.asarray(a, float) - self.a0)
+
+    def predict_qacc(self, a: np.ndarray, qvel: np.ndarray, h: float) -> np.ndarray:
+        """Predicted step acceleration ``(qvel_next - qvel) / h`` for controls ``a`` (needs ``B``)."""
+        return (self.predict_qvel(a) - np.asarray(qvel)) / h
 
 
 def site_jacobian(model: mujoco.MjModel, data: mujoco.MjData, site_ids: np.ndarray) -> np.ndarray:
@@ -219,7 +223,7 @@ class FiniteDifferenceLinearizer:
 
     def warm_start(self, data: mujoco.MjData, a: np.ndarray, amap: AffineMap) -> np.ndarray:
         """``qacc_warmstart`` for the real step with controls ``a``: the map's prediction."""
-        return (amap.predict_qvel(a) - data.qvel) / float(self.model.opt.timestep)
+        return amap.predict_qacc(a, data.qvel, float(self.model.opt.timestep))
 
     def observe(self, data: mujoco.MjData) -> None:
         """Called after the real step (nothing to record here)."""
@@ -410,6 +414,11 @@ class AnalyticLinearizer:
         """Force a fresh ``B`` at the next linearisation."""
         self._B = None
 
+    @property
+    def presolve_stats(self) -> PresolveStats | None:
+        """The presolver's counts (None without a presolve)."""
+        return None if self._presolver is None else self._presolver.stats
+
     def linearize(self, data: mujoco.MjData, a0: np.ndarray, *, step1_done: bool = False,
                   refresh: bool = False) -> AffineMap:
         """The affine map around ``a0`` at the state of ``data`` (runs ``mj_step1`` unless ``step1_done``;
@@ -452,8 +461,7 @@ class AnalyticLinearizer:
     def warm_start(self, data: mujoco.MjData, a: np.ndarray, amap: AffineMap) -> np.ndarray:
         """``qacc_warmstart`` for the real step from ``data`` (after ``mj_step1``) with controls ``a``:
         the presolved acceleration (:mod:`converter.inverse.presolve`), else the map's prediction."""
-        h = float(self.model.opt.timestep)
-        predicted = (amap.predict_qvel(a) - data.qvel) / h
+        predicted = amap.predict_qacc(a, data.qvel, float(self.model.opt.timestep))
         if self._presolver is None:
             return predicted
         pre = self._presolver.presolve(data, self.controls.ctrl(a), predicted)
