@@ -161,12 +161,14 @@ class RankOneRows:
                 np.concatenate(self.scales))
 
 
-def rank_one_rows(model: mujoco.MjModel, data: mujoco.MjData, constraint_rows: np.ndarray | None = None) -> RankOneRows:
+def rank_one_rows(model: mujoco.MjModel, data: mujoco.MjData, constraint_rows: np.ndarray | None = None,
+                  J=None) -> RankOneRows:
     """The metric's terms s_r j_r j_r' at ``data``: the tendons and actuators with metric terms, the
     passive flex contact rows and the constraint rows in their quadratic zone (module docstring),
     decided from ``data.qacc``. With ``constraint_rows`` (that zone, given explicitly) every
     constraint row is listed, those outside the zone with scale 0: the pattern then depends only on
-    the rows MuJoCo made, not on their zones."""
+    the rows MuJoCo made, not on their zones. ``J``: :func:`efc_jacobian` of ``data`` if the caller
+    has it."""
     m, d = model, data
     out = RankOneRows()
     if d.nefmT:
@@ -187,7 +189,7 @@ def rank_one_rows(model: mujoco.MjModel, data: mujoco.MjData, constraint_rows: n
                     np.array([float(val[adr])]))
             adr += 2 + nnz
     if d.nefc:
-        J = efc_jacobian(m, d)
+        J = efc_jacobian(m, d) if J is None else J
         D = np.asarray(d.efc_D[: d.nefc], float)
         if constraint_rows is None:
             keep = quadratic_rows(m, d, J)
@@ -195,7 +197,7 @@ def rank_one_rows(model: mujoco.MjModel, data: mujoco.MjData, constraint_rows: n
         else:
             D = np.where(np.isin(np.arange(d.nefc), np.asarray(constraint_rows, np.int64)), D, 0.0)
         if J.shape[0]:
-            J.sort_indices()
+            J.sort_indices()  # in place; the same matrix (MuJoCo's rows are sorted already)
             out.add(np.diff(J.indptr), J.indices, J.data, D)
     return out
 
@@ -330,13 +332,14 @@ class MetricAssembler:
         self._k_version += 1
         return self._k_struct.lower
 
-    def assemble(self, data: mujoco.MjData, constraint_rows: np.ndarray | None = None) -> LowerCSC:
+    def assemble(self, data: mujoco.MjData, constraint_rows: np.ndarray | None = None, J=None) -> LowerCSC:
         """The metric at ``data`` (a finished ``mj_step2`` or ``mj_forward``; or any data whose
-        constraint stage has run, with the quadratic zone given as ``constraint_rows``)."""
+        constraint stage has run, with the quadratic zone given as ``constraint_rows``); ``J``: its
+        constraint Jacobian if the caller has it (:func:`efc_jacobian`)."""
         m, d, nv = self.model, data, self.model.nv
         check_metric_model(m, d)
         k_rows, k_cols, k_idx = self._flex_block(d) if d.nefmK else (np.zeros(0, np.int64),) * 3
-        lengths, cols, vals, scales = rank_one_rows(m, d, constraint_rows).arrays()
+        lengths, cols, vals, scales = rank_one_rows(m, d, constraint_rows, J).arrays()
         key = (self._k_version if d.nefmK else -1, lengths.tobytes(), cols.tobytes())
         entry = self._patterns.get(key)
         if entry is None:

@@ -234,7 +234,7 @@ class StepPresolver:
                     break
                 # a Newton step with the Hessian of this zone, factorised
                 fzone, low_rank, changed = zone, {}, np.zeros(0, np.int64)
-                metric = self.assembler.assemble(s, constraint_rows=zone)
+                metric = self.assembler.assemble(s, constraint_rows=zone, J=J)
                 try:
                     factor = self.solver.factorize(metric)
                 except NotPositiveDefinite as exc:
