@@ -221,7 +221,7 @@ class StepPresolver:
             return LowRankCorrected.build(factor, low_rank, changed, np.isin(changed, zone), J, D)
 
         for _ in range(self.max_iterations):
-            mujoco.mj_constraintUpdate(m, s, J @ q - aref if n else np.zeros(0), None, 0)
+            mujoco.mj_constraintUpdate(m, s, J @ q - aref if n else np.zeros(0), None)
             zone = np.flatnonzero(np.asarray(s.efc_state[:n]) == quadratic)
             if factor is not None:
                 g = self._gradient(metric, fzone, J, D, b, s, q)

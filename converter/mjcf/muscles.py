@@ -42,10 +42,15 @@ Where each part lives in the MuJoCo model:
   set when ``compiler.lengthrange useexisting="true"`` (the default), which
   :func:`add_peck_muscle` enforces.
 * **Passive term Fmax FP -> tendon spring(s), not the actuator.** The muscle tendon gets
-  ``stiffness = k = Fmax pf / (lmax - lopt)`` with a dead band ``springlength = [0, lopt]``: zero
-  force for l <= lopt (a spatial tendon has l >= 0, so it never pushes), -k (l - lopt) above.
+  ``stiffness = k = Fmax pf / (lmax - lopt)`` with a dead band ``springlength = [eps, lopt]``: zero
+  force for eps <= l <= lopt, -k (l - lopt) above; eps = :data:`SPRING_DEADBAND_LOW` (1 um) is
+  below any muscle length, so the spring never pushes. The lower bound is eps, not 0, because MuJoCo
+  4.1 turns a spatial tendon with ``springlength = "0 L"`` into a pull-only *cable* whose spring and
+  damper merge into one smoothed tension (changelog 4.1.0, breaking change 4): the ramp would no
+  longer be Peck's, and the muscle's damping would stop pushing while the tendon shortens. ``"eps L"``
+  is the changelog's own migration to the exact piecewise-linear spring.
   ``passive="saturating"`` (default) adds a companion tendon ``<name>_sat`` on the same sites with
-  ``stiffness = -k`` and ``springlength = [0, lmax]``, which cancels the slope beyond lmax, so the sum
+  ``stiffness = -k`` and ``springlength = [eps, lmax]``, which cancels the slope beyond lmax, so the sum
   is exactly Peck's ramp-then-constant, pf Fmax for l >= lmax; it is tensile or zero at every length.
   The companion is invisible (alpha 0) and adds one tendon (no actuator) per muscle. ``passive="linear"`` omits it; beyond lmax the spring then
   keeps rising, overshooting Peck by Fmax pf (l - lmax)/(lmax - lopt) (jaw muscles, pf 0.015,
@@ -114,6 +119,9 @@ FL_FITS: dict[str, tuple[float, float, float]] = {
 
 MUSCLE_VMAX = 1e9
 """Muscle ``vmax`` (in L0/s) that makes the force-velocity factor 1 to ~1e-7."""
+
+SPRING_DEADBAND_LOW = 1e-6
+"""Lower end (m) of the tendon springs' dead band: not 0, which MuJoCo 4.1 reads as a pull-only cable."""
 
 _FPMAX_UNUSED = 1.0  # must be > 0 for the compiler; unused since biastype="none"
 _SAT_SUFFIX = "_sat"
@@ -282,7 +290,7 @@ def add_peck_muscle(
     k = _r6(fmax * pf / (lmax - lopt)) if pf > 0 else 0.0
     if k > 0:
         tendon.stiffness = [k, 0.0, 0.0]
-        tendon.springlength = [0.0, lopt]
+        tendon.springlength = [SPRING_DEADBAND_LOW, lopt]
     if law.damping > 0:
         tendon.damping = [_r6(law.damping), 0.0, 0.0]
 
@@ -290,7 +298,7 @@ def add_peck_muscle(
     if k > 0 and passive == "saturating":
         sat = add_tendon(spec, name + _SAT_SUFFIX, sites, rgba=(0.0, 0.0, 0.0, 0.0), width=width)
         sat.stiffness = [-k, 0.0, 0.0]
-        sat.springlength = [0.0, lmax]
+        sat.springlength = [SPRING_DEADBAND_LOW, lmax]
 
     act = _add_tendon_actuator(spec, name)
     act.gaintype = mujoco.mjtGain.mjGAIN_MUSCLE
@@ -334,12 +342,22 @@ def tendon_passive_force(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarr
 
     Dead-band polynomial spring plus polynomial damper, as in ``mj_passive``; the tendon's share of
     ``qfrc_passive`` is ``ten_J.T @ f``. Needs ``ten_length``/``ten_velocity`` (after
-    ``mj_forward`` or ``mj_fwdVelocity``). Honours the spring/damper disable flags.
+    ``mj_forward`` or ``mj_fwdVelocity``). Honours the spring/damper disable flags. Refuses
+    MuJoCo 4.1 cables (spatial tendons with ``springlength = "0 L"``, L > 0), whose smoothed
+    pull-only tension is not this piecewise law; frankmj writes ``"eps L"`` instead.
     """
     nt = model.ntendon
     f = np.zeros(nt)
     if nt == 0:
         return f
+    spring = model.tendon_lengthspring
+    spatial = model.wrap_type[model.tendon_adr] != int(mujoco.mjtWrap.mjWRAP_JOINT)
+    sprung = (model.tendon_stiffness > 0) | (model.tendon_damping > 0)
+    cables = np.flatnonzero(spatial & sprung & (spring[:, 0] == 0) & (spring[:, 1] > 0))
+    if len(cables):
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TENDON, int(t)) for t in cables[:3]]
+        raise ValueError(f"tendons {names} are MuJoCo cables (springlength '0 L'): their tension is "
+                         "not the dead-band spring this force model computes")
     length, vel = np.asarray(data.ten_length), np.asarray(data.ten_velocity)
     disabled = int(model.opt.disableflags)
     if not disabled & int(mujoco.mjtDisableBit.mjDSBL_SPRING):
