@@ -1,14 +1,26 @@
-"""Forward-simulation speed: ms per step, real-time factor (one thread) and peak memory.
+"""Forward-simulation speed: ms per step, real-time factor (one thread), accuracy, memory.
 
 Usage::
 
     FRANKMJ_ARTISYNTH_DIR=../shared/artisynth_models python benchmarks/forward.py [--templates jaw_hyoid_tongue frank]
-        [--steps 80] [--timestep 0.005]
+        [--steps 80] [--timestep 0.005] [--dof-orders amd file] [--python OTHER_PYTHON ...] [--rounds 2]
 
-For each template preset it exports a model folder to a temporary directory, then runs the vowel /a/
-activation program (scenarios/vowel_a.toml) for ``--steps`` steps and prints the median and 90th
-percentile step time, the real-time factor and the process's peak resident memory. Run each
-template in its own process (the default) so the memory figure is per model.
+Every row runs in its own process (so the memory figure is that row's): it builds the template,
+exports a model folder (``--dof-orders``: the writer's vertex-body order, see
+``converter.mjcf.dof_order``), then runs the vowel /a/ program (scenarios/vowel_a.toml) for
+``--steps`` steps and prints the median step time, the real-time factor, MuJoCo's stage timers
+(position, velocity, constraint, smooth solve), the largest Newton iteration count and the steps that
+ran out of arena (``mjWARN_CNSTRFULL``), the end-posture node error against a dt 2 ms run of the same
+model over the same time, the export time and the peak memory. ``--python`` adds the same rows
+under other interpreters (for example a venv with MuJoCo 4.0.1, where only ``--dof-orders file``
+matches what frankmj exported then); rows of one template run interleaved, ``--rounds`` times, and
+the best median is printed, because this machine's speed drifts over minutes.
+
+Each row also prints a **floor**: MuJoCo's position and velocity stages (kinematics, collisions,
+flex stiffness assembly, passive forces) plus one CHOLMOD factorisation (its AMD ordering, the
+symbolic analysis reused) of the step's effective metric M + hD + h^2 K + J'DJ: what no implicit
+step of this mesh can go below, since it must assemble the stiffness and factorise the metric once.
+``step/floor`` says how far MuJoCo's step is from it.
 
 ``--sweep`` instead runs /a/ on jaw_hyoid_tongue at several timesteps, with and without the
 constraint stage (TMJ guide equality, joint limits, tongue-bone contacts), and with MuJoCo's default
@@ -21,6 +33,7 @@ interleaved, three rounds, best median (the machine's speed drifts over minutes)
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import resource
 import subprocess
@@ -34,7 +47,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_one(template: str, steps: int, timestep: float) -> dict:
+def run_one(template: str, steps: int, timestep: float, dof_order: str = "amd") -> dict:
+    import mujoco
+
     from converter.mjcf.export import load_index, load_model, write_model_folder
     from converter.mjcf.writer import WriterOptions
     from converter.sim.forward import ModelHandle
@@ -45,20 +60,65 @@ def run_one(template: str, steps: int, timestep: float) -> dict:
     t_build = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        folder = write_model_folder(tpl, Path(tmp) / "m", WriterOptions(timestep=timestep))
+        opts = WriterOptions(timestep=timestep) if dof_order == "amd" else _writer_options(timestep, dof_order)
+        folder = write_model_folder(tpl, Path(tmp) / "m", opts)
         t_export = time.perf_counter() - t0
         h = ModelHandle(load_model(folder), load_index(folder))
     m = h.model
-    times, d, _, _ = _run_program(m, _vowel_a(h), steps)
+    prog = _vowel_a(h)
+    times, d, _, _, stats = _run_program(m, prog, steps)
+    ref_model = copy.copy(m)
+    ref_model.opt.timestep = 0.002
+    _, ref, _, _, _ = _run_program(ref_model, prog, round(steps * timestep / 0.002))
+    err = np.linalg.norm(d.flexvert_xpos - ref.flexvert_xpos, axis=1) * 1e3 if m.nflexvert else np.zeros(1)
     return {
-        "template": template, "nq": m.nq, "nv": m.nv, "nu": m.nu, "nflexvert": m.nflexvert,
+        "template": template, "mujoco": mujoco.__version__, "dof_order": dof_order,
+        "nq": m.nq, "nv": m.nv, "nu": m.nu, "nflexvert": m.nflexvert,
         "timestep_s": m.opt.timestep, "steps": steps,
         "ms_per_step_median": float(np.median(times) * 1e3), "ms_per_step_p90": float(np.percentile(times, 90) * 1e3),
         "realtime_factor": float(m.opt.timestep / np.median(times)),
         "template_build_s": t_build, "export_s": t_export,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "finite": bool(np.isfinite(d.qpos).all()),
+        "node_error_mm_mean": float(err.mean()), "node_error_mm_max": float(err.max()),
+        "floor_ms": _floor_ms(m, d), **stats,
     }
+
+
+def _writer_options(timestep: float, dof_order: str):  # type: ignore[no-untyped-def]
+    """Writer options of a row; older frankmj writers (no ``dof_order``) export in file order."""
+    from converter.mjcf.writer import WriterOptions
+
+    try:
+        return WriterOptions(timestep=timestep, dof_order=dof_order)
+    except TypeError:
+        if dof_order != "file":
+            raise
+        return WriterOptions(timestep=timestep)
+
+
+def _floor_ms(m, d) -> float:  # type: ignore[no-untyped-def]
+    """Position + velocity stages of MuJoCo's last step plus one CHOLMOD factorisation (numeric,
+    symbolic analysis reused) of that step's effective metric, in ms (module docstring)."""
+    import mujoco
+
+    from converter.inverse.metric import MetricAssembler
+    from converter.sparse import SpdSolver
+
+    stages = sum(d.timer[t].duration / max(d.timer[t].number, 1)
+                 for t in (mujoco.mjtTimer.mjTIMER_POSITION, mujoco.mjtTimer.mjTIMER_VELOCITY))
+    scratch = mujoco.MjData(m)
+    scratch.qpos[:], scratch.qvel[:], scratch.act[:], scratch.ctrl[:] = d.qpos, d.qvel, d.act, d.ctrl
+    mujoco.mj_forward(m, scratch)
+    metric = MetricAssembler(m).assemble(scratch)
+    solver = SpdSolver("cholmod")
+    solver.factorize(metric)  # symbolic analysis
+    factor_s = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        solver.factorize(metric)
+        factor_s.append(time.perf_counter() - t0)
+    return float(stages * 1e3 + np.median(factor_s) * 1e3)
 
 
 def _vowel_a(h):  # type: ignore[no-untyped-def]
@@ -74,16 +134,22 @@ def _run_program(m, prog, steps: int):  # type: ignore[no-untyped-def]
     import mujoco
 
     d = mujoco.MjData(m)
-    times, nefc = [], 0
+    times, nefc, niter = [], 0, 0
     for _ in range(steps):
         d.ctrl[:] = prog.controls(d.time + m.opt.timestep)
         t0 = time.perf_counter()
         mujoco.mj_step(m, d)
         times.append(time.perf_counter() - t0)
         nefc = max(nefc, d.nefc)
+        niter = max(niter, int(d.solver_niter[0]))
     t = d.timer
     share = t[mujoco.mjtTimer.mjTIMER_CONSTRAINT].duration / max(t[mujoco.mjtTimer.mjTIMER_STEP].duration, 1e-12)
-    return np.array(times), d, share, nefc
+    per_step = {name: 1e3 * t[timer].duration / max(t[timer].number, 1) for name, timer in (
+        ("position_ms", mujoco.mjtTimer.mjTIMER_POSITION), ("velocity_ms", mujoco.mjtTimer.mjTIMER_VELOCITY),
+        ("constraint_ms", mujoco.mjtTimer.mjTIMER_CONSTRAINT), ("actuation_ms", mujoco.mjtTimer.mjTIMER_ACTUATION))}
+    stats = {**per_step, "max_newton_iterations": niter, "max_nefc": nefc,
+             "cnstrfull_warnings": int(d.warning[mujoco.mjtWarning.mjWARN_CNSTRFULL].number)}
+    return np.array(times), d, share, nefc, stats
 
 
 def sweep(rounds: int = 3) -> None:
@@ -106,7 +172,7 @@ def sweep(rounds: int = 3) -> None:
                 m.opt.iterations = iterations
             return m
 
-        _, ref, _, _ = _run_program(model(0.002, True, None), prog, round(0.4 / 0.002))
+        _, ref, _, _, _ = _run_program(model(0.002, True, None), prog, round(0.4 / 0.002))
         # (dt, constraints, iteration cap): None = the exported model's cap; 100 = MuJoCo's default,
         # which is also what a constraint-free step needs (it is then the M+K CG itself)
         configs = [(0.005, True, 100), (0.005, True, None), (0.01, True, None), (0.02, True, None),
@@ -115,7 +181,7 @@ def sweep(rounds: int = 3) -> None:
         rows: dict = {}
         for _ in range(rounds):  # interleaved rounds, best median: the machine's speed drifts
             for c in configs:
-                t, d, share, nefc = _run_program(model(*c), prog, round(0.4 / c[0]))
+                t, d, share, nefc, _ = _run_program(model(*c), prog, round(0.4 / c[0]))
                 times[c].append(float(np.median(t) * 1e3))
                 rows[c] = (d, share, nefc)
         print("/a/ on jaw_hyoid_tongue, 0.4 s; node error = end-posture flex vertex distance to the dt 2 ms run;")
@@ -136,22 +202,44 @@ def main() -> None:
     ap.add_argument("--templates", nargs="+", default=["jaw_hyoid_tongue", "frank"])
     ap.add_argument("--steps", type=int, default=80)
     ap.add_argument("--timestep", type=float, default=0.005)
+    ap.add_argument("--dof-orders", nargs="+", default=["amd"], help="writer vertex-body orders (amd, mmd, file)")
+    ap.add_argument("--python", nargs="*", default=[], help="other interpreters to run the rows under too")
+    ap.add_argument("--rounds", type=int, default=1, help="interleaved rounds per template (best median)")
     ap.add_argument("--sweep", action="store_true", help="timestep/constraint sweep with accuracy (jaw_hyoid_tongue)")
     ap.add_argument("--one", help=argparse.SUPPRESS)
+    ap.add_argument("--order", default="amd", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.sweep:
         sweep()
         return
     if args.one:
-        print(json.dumps(run_one(args.one, args.steps, args.timestep)))
+        print(json.dumps(run_one(args.one, args.steps, args.timestep, args.order)))
         return
-    print(f"{'template':<18} {'nv':>6} {'nu':>5} {'dt ms':>6} {'ms/step':>8} {'p90':>7} {'RTF':>6} {'export s':>8} {'peak MB':>8}")
+    print(f"{'template':<17} {'mujoco':<7} {'order':<5} {'nv':>6} {'ms/step':>8} {'RTF':>5} {'pos':>6} {'vel':>5} "
+          f"{'constr':>6} {'floor':>6} {'/floor':>6} {'iter':>4} {'full':>4} {'err mm':>11} {'export s':>8} {'peak MB':>7}")
     for t in args.templates:
-        out = subprocess.run([sys.executable, __file__, "--one", t, "--steps", str(args.steps), "--timestep", str(args.timestep)],
-                             capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
-        r = json.loads(out)
-        print(f"{r['template']:<18} {r['nv']:>6} {r['nu']:>5} {r['timestep_s'] * 1e3:>6.1f} {r['ms_per_step_median']:>8.2f} "
-              f"{r['ms_per_step_p90']:>7.2f} {r['realtime_factor']:>6.2f} {r['export_s']:>8.1f} {r['peak_rss_mb']:>8.0f}")
+        rows = [(py, order) for py in [sys.executable, *args.python] for order in args.dof_orders]
+        best: dict = {}
+        for _ in range(args.rounds):
+            for py, order in rows:
+                proc = subprocess.run([py, __file__, "--one", t, "--steps", str(args.steps), "--timestep",
+                                       str(args.timestep), "--order", order], capture_output=True, text=True)
+                if proc.returncode != 0:
+                    print(f"{t:<17} {py} {order}: failed: {proc.stderr.strip().splitlines()[-1:]}")
+                    continue
+                r = json.loads(proc.stdout.strip().splitlines()[-1])
+                if (py, order) not in best or r["ms_per_step_median"] < best[(py, order)]["ms_per_step_median"]:
+                    best[(py, order)] = r
+        for r in best.values():
+            print(f"{r['template']:<17} {r['mujoco']:<7} {r['dof_order']:<5} {r['nv']:>6} {r['ms_per_step_median']:>8.2f} "
+                  f"{r['realtime_factor']:>5.2f} {r['position_ms']:>6.1f} {r['velocity_ms']:>5.1f} "
+                  f"{r['constraint_ms']:>6.1f} {r['floor_ms']:>6.1f} {r['ms_per_step_median'] / r['floor_ms']:>6.2f} "
+                  f"{r['max_newton_iterations']:>4d} {r['cnstrfull_warnings']:>4d} "
+                  f"{r['node_error_mm_mean']:>5.3f}/{r['node_error_mm_max']:<5.2f} {r['export_s']:>8.1f} "
+                  f"{r['peak_rss_mb']:>7.0f}")
+    print("ms/step: median (best of the rounds); pos/vel/constr: MuJoCo's stage timers per step (ms); floor: pos + vel"
+          " + one CHOLMOD factorisation of the step's metric; iter: largest Newton iteration count; full: steps with"
+          " mjWARN_CNSTRFULL; err: end-posture node error against dt 2 ms, mean/max")
 
 
 if __name__ == "__main__":

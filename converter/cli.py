@@ -68,12 +68,31 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_data_check(args: argparse.Namespace) -> int:
     from converter.data import fetch, registry
+    from converter.versions import check_versions
 
     paths = sorted(registry())
     for p in paths:
         fetch(p)
     print(f"{len(paths)} ArtiSynth files present and verified")
+    problems = [r.problem() for r in check_versions() if r.problem()]
+    for line in problems:
+        print(f"frankmj: warning: {line}", file=sys.stderr)
+    print(f"dependencies: {'as tested' if not problems else f'{len(problems)} differ from the tested set'} "
+          "(frankmj doctor lists them)")
     return 0
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from converter.data import ENV_VAR
+    from converter.versions import check_versions, report
+
+    rows = check_versions()
+    print(report(rows))
+    local = os.environ.get(ENV_VAR)
+    print(f"{ENV_VAR}: {local or 'not set (files are downloaded from the pinned commit)'}"
+          + ("" if not local or os.path.isdir(local) else "  WARNING: not a directory"))
+    print(f"MUJOCO_GL: {os.environ.get('MUJOCO_GL')}")
+    return 0 if all(r.in_range for r in rows) else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -97,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     dsub = p.add_subparsers(dest="data_command", metavar="ACTION")
     c = dsub.add_parser("check", help="fetch (or find locally) and hash-check every registered file")
     c.set_defaults(func=cmd_data_check)
+
+    p = sub.add_parser("doctor", help="versions in use against the declared ranges and the tested set")
+    p.set_defaults(func=cmd_doctor)
 
     _add_optional_commands(sub)
     return parser
@@ -160,6 +182,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 1
     _quiet_mujoco_warnings()
+    from converter.versions import mujoco_warning
+
+    if (warning := mujoco_warning()) is not None:
+        print(warning, file=sys.stderr)
     try:
         return int(args.func(args) or 0)
     except FrankmjError as exc:

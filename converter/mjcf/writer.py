@@ -31,6 +31,7 @@ How each part of the template is realised (SI units, Badin frame):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,6 +41,7 @@ from scipy.spatial.transform import Rotation
 
 from converter.errors import InputError
 from converter.mjcf import contacts as mj_contacts
+from converter.mjcf import dof_order
 from converter.mjcf import material as mj_material
 from converter.mjcf import muscles as mj_muscles
 from converter.mjcf.tetsplit import TetSplit, split_to_tets
@@ -86,6 +88,8 @@ class WriterOptions:
     tongue-maxilla/jaw contact through convex bone patches (:mod:`converter.mjcf.contacts`).
     ``iterations``: MuJoCo's solver iteration cap; None = :data:`NEWTON_ITERATIONS` when the model has
     the TMJ guide equality (so every step is a Newton solve), MuJoCo's default otherwise.
+    ``dof_order``, ``dof_direction``: how the node bodies are ordered (:mod:`converter.mjcf.dof_order`;
+    ``"file"`` keeps node-file order, as frankmj did before MuJoCo 4.1).
     """
 
     timestep: float = 0.005
@@ -95,9 +99,15 @@ class WriterOptions:
     include_disabled_muscles: bool = False
     contacts: bool = True
     iterations: int | None = None
+    dof_order: str = "amd"
+    dof_direction: str = "reversed"
 
     def __post_init__(self) -> None:
         self.timestep = check_timestep(self.timestep)
+        if self.dof_order not in dof_order.ORDER_METHODS:
+            raise InputError(f"dof order {self.dof_order!r}: choose from {', '.join(dof_order.ORDER_METHODS)}")
+        if self.dof_direction not in dof_order.DIRECTIONS:
+            raise InputError(f"dof direction {self.dof_direction!r}: choose from {', '.join(dof_order.DIRECTIONS)}")
 
 
 MAX_TIMESTEP = 0.05  # s: beyond this the discrete step's damping swamps the dynamics (0.75 mm at 20 ms)
@@ -132,6 +142,7 @@ class ModelIndex:
     joints: dict[str, list[str]] = field(default_factory=dict)
     tmj: dict = field(default_factory=dict)
     mass_damping: dict[str, float] = field(default_factory=dict)
+    dof_order: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
@@ -237,60 +248,28 @@ def _lumped_masses(nodes: np.ndarray, tets: np.ndarray, density: float) -> np.nd
     return m
 
 
-NODE_CHUNK = 500
-"""Node bodies are built in sub-specs of this many nodes and attached (see :func:`_add_node_bodies`)."""
-
-
-_DEFAULT_FIELDS = {"site": ("size", "group", "rgba"), "geom": ("contype", "conaffinity", "group"),
-                   "tendon": ("width", "rgba")}
-
-
-def _copy_default(src: mujoco.MjsDefault, dst: mujoco.MjsDefault) -> None:
-    """Copy the base scene's top-level site, geom and tendon defaults into another default class."""
-    for element, fields in _DEFAULT_FIELDS.items():
-        for f in fields:
-            setattr(getattr(dst, element), f, getattr(getattr(src, element), f))
-
-
-def _add_node_bodies(spec: mujoco.MjSpec, part: SoftPart, free: list[int], nodes: np.ndarray,
-                     masses: np.ndarray) -> None:
-    """Add a node body per free node: lumped mass, three damped world-axis slides, a vertex child.
+def _add_node_bodies(spec: mujoco.MjSpec, parts: dict[str, SoftPart], order: Sequence[tuple[str, int]],
+                     nodes: dict[str, np.ndarray], masses: dict[str, np.ndarray]) -> None:
+    """Add a node body per free node, in ``order`` (the dof order, :mod:`converter.mjcf.dof_order`).
 
     A node body carries the lumped mass and three world-axis slides whose damping realises
     mass-proportional Rayleigh damping (alpha m); the flex vertex is its jointless child body (with
-    the node's site), because MuJoCo refuses joint damping on a flex vertex body itself.
-
-    MjSpec's ``add_*`` calls cost time proportional to the number of elements already in the spec,
-    so adding the face's ~35k node elements one by one is quadratic (minutes). The bodies are
-    therefore built in small sub-specs of :data:`NODE_CHUNK` nodes, each attached to the world with
-    the part's name as prefix; each sub-spec's default class (renamed ``<part>_nodes<k>`` so the
-    attached classes do not collide) copies the base scene's defaults. Names, order and compiled
-    model are those of adding the bodies directly.
+    the node's site), because MuJoCo refuses joint damping on a flex vertex body itself. (MjSpec
+    appends are O(1) from MuJoCo 4.1, changelog item 26: the face's ~35k node elements are added
+    directly.)
     """
-    alpha = part.material.rayleigh_alpha
-    prefix = f"{part.name}_"
-
-    def local(fmt: str, n: int) -> str:  # the name inside the sub-spec: attach adds the prefix
-        name = fmt.format(part=part.name, node=n)
-        assert name.startswith(prefix), fmt
-        return name[len(prefix):]
-
-    for k, start in enumerate(range(0, len(free), NODE_CHUNK)):
-        sub = mujoco.MjSpec()
-        sub.default.name = f"nodes{k}"
-        _copy_default(spec.default, sub.default)
-        for n in free[start:start + NODE_CHUNK]:
-            mass = max(float(masses[n]), 1e-7)
-            body = sub.worldbody.add_body(pos=nodes[n].tolist(), explicitinertial=True, mass=mass,
-                                          ipos=[0.0, 0.0, 0.0], inertia=[mass * 1e-6] * 3)
-            body.name = local(NODE_BODY, n)
-            for ax, label in zip(_AXES, "xyz"):
-                joint = body.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax, damping=alpha * mass)
-                joint.name = f"{body.name}_{label}"
-            vertex = body.add_body()
-            vertex.name = local(VERTEX_BODY, n)
-            vertex.add_site().name = local(VERTEX_SITE, n)
-        spec.attach(sub, frame=spec.worldbody.add_frame(), prefix=prefix)
+    for part_name, n in order:
+        alpha = parts[part_name].material.rayleigh_alpha
+        mass = max(float(masses[part_name][n]), 1e-7)
+        body = spec.worldbody.add_body(pos=nodes[part_name][n].tolist(), explicitinertial=True, mass=mass,
+                                       ipos=[0.0, 0.0, 0.0], inertia=[mass * 1e-6] * 3)
+        body.name = NODE_BODY.format(part=part_name, node=n)
+        for ax, label in zip(_AXES, "xyz"):
+            joint = body.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax, damping=alpha * mass)
+            joint.name = f"{body.name}_{label}"
+        vertex = body.add_body()
+        vertex.name = VERTEX_BODY.format(part=part_name, node=n)
+        vertex.add_site().name = VERTEX_SITE.format(part=part_name, node=n)
 
 
 def flex_tets(name: str, split: TetSplit) -> tuple[np.ndarray, str | None]:
@@ -316,9 +295,23 @@ def flex_tets(name: str, split: TetSplit) -> tuple[np.ndarray, str | None]:
                               f"distorted source elements ({lost:.1e} of the volume)")
 
 
-def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts: WriterOptions,
-                   index: ModelIndex) -> dict[int, tuple[str, np.ndarray]]:
-    """Add one soft part as a flex; returns node -> (body name, body-local position) for every node."""
+@dataclass
+class _SoftPlan:
+    """A soft part's simulation mesh before it enters the spec: tets, nodes, lumped masses, and the
+    body that owns each node (bones and the world for attached and fixed nodes)."""
+
+    part: SoftPart
+    split: TetSplit
+    tets: np.ndarray
+    nodes: np.ndarray
+    masses: np.ndarray
+    owner: dict[int, tuple[str, np.ndarray]]
+    verts: np.ndarray
+    free: list[int]
+
+
+def _plan_soft_part(template: Template, part: SoftPart, index: ModelIndex) -> _SoftPlan:
+    """Split a soft part into tets and find which nodes are attached (see :func:`flex_tets`)."""
     split = split_to_tets(part.nodes, part.cells)
     tets, note = flex_tets(part.name, split)
     if note:
@@ -339,10 +332,42 @@ def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts
             for n in att.nodes:
                 owner[int(n)] = ("world", part.nodes[int(n)].copy())
     verts = np.unique(tets)
-    vmap = {int(n): i for i, n in enumerate(verts)}
     free = [int(n) for n in verts if int(n) not in owner]
-    _add_node_bodies(spec, part, free, nodes, masses)
-    for n in free:
+    return _SoftPlan(part, split, tets, nodes, masses, owner, verts, free)
+
+
+def _node_body_order(template: Template, plans: dict[str, _SoftPlan], opts: WriterOptions,
+                     index: ModelIndex) -> list[tuple[str, int]]:
+    """The free nodes of every soft part in dof order (:mod:`converter.mjcf.dof_order`)."""
+    keys = [(name, n) for name, plan in plans.items() for n in plan.free]
+    gid = {key: i for i, key in enumerate(keys)}
+    groups: list[np.ndarray] = []
+    for name, plan in plans.items():
+        lookup = np.full(len(plan.nodes), -1, np.int64)
+        for n in plan.free:
+            lookup[n] = gid[(name, n)]
+        groups.extend(dof_order.element_groups(plan.tets, lookup))
+    for att in template.attachments.values():  # the FE-FE connect equalities
+        if att.kind == "embedded" and att.part in plans and att.target in plans and att.embedding:
+            for node, emb in zip(att.nodes, att.embedding):
+                k = int(emb.nodes[int(np.argmax(emb.weights))])
+                groups.append(np.array([gid.get((att.part, int(node)), -1), gid.get((att.target, k), -1)]))
+    for m in template.muscles.values():  # tendon segments between two node bodies
+        for f in m.fascicles:
+            ends = [gid.get((a.part, a.node), -1) if isinstance(a, NodePoint) else -1 for a in f]
+            groups.extend(np.array(pair) for pair in zip(ends[:-1], ends[1:]))
+    order = dof_order.vertex_order(dof_order.coupling_graph(len(keys), groups), opts.dof_order,
+                                   opts.dof_direction)
+    index.dof_order = order.summary()
+    return [keys[i] for i in order.body_order]
+
+
+def _add_flex(spec: mujoco.MjSpec, plan: _SoftPlan, opts: WriterOptions,
+              index: ModelIndex) -> dict[int, tuple[str, np.ndarray]]:
+    """Add one planned soft part as a flex; returns node -> (body name, body-local position) for every node."""
+    part, owner, verts, tets = plan.part, dict(plan.owner), plan.verts, plan.tets
+    vmap = {int(n): i for i, n in enumerate(verts)}
+    for n in plan.free:
         owner[n] = (VERTEX_BODY.format(part=part.name, node=n), np.zeros(3))
     vertbody = [owner[int(n)][0] for n in verts]
     vert = np.concatenate([owner[int(n)][1] for n in verts]).tolist()
@@ -360,7 +385,7 @@ def _add_soft_part(spec: mujoco.MjSpec, template: Template, part: SoftPart, opts
         "node_sites": {str(n): VERTEX_SITE.format(part=part.name, node=n) for n in verts if owner[int(n)][0].startswith(part.name + "_v")},
         "young": el.young, "poisson": el.poisson, "damping": el.damping,
         "elastic3d": opts.elastic3d,
-        "split": split.summary() if hasattr(split, "summary") else {},
+        "split": plan.split.summary() if hasattr(plan.split, "summary") else {},
     }
     if part.material.rayleigh_alpha:
         index.mass_damping[part.name] = part.material.rayleigh_alpha  # realised as node-body slide damping
@@ -601,11 +626,13 @@ def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[m
     if "hyoid" in bodies:
         _add_hyoid_joints(bodies["hyoid"], template, index)
     soft = opts.soft_parts if opts.soft_parts is not None else tuple(template.soft)
-    owners = {}
     for name in soft:
         if name not in template.soft:
             raise InputError(f"soft part '{name}' is not in template '{template.name}'")
-        owners[name] = _add_soft_part(spec, template, template.soft[name], opts, index)
+    plans = {name: _plan_soft_part(template, template.soft[name], index) for name in soft}
+    _add_node_bodies(spec, {n: p.part for n, p in plans.items()}, _node_body_order(template, plans, opts, index),
+                     {n: p.nodes for n, p in plans.items()}, {n: p.masses for n, p in plans.items()})
+    owners = {name: _add_flex(spec, plan, opts, index) for name, plan in plans.items()}
     if opts.contacts and "tongue" in owners:
         mj_contacts.add_tongue_contacts(spec, template, index.notes)
     _add_embedded_attachments(spec, template, owners, index)
