@@ -630,7 +630,8 @@ def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[m
         if name not in template.soft:
             raise InputError(f"soft part '{name}' is not in template '{template.name}'")
     plans = {name: _plan_soft_part(template, template.soft[name], index) for name in soft}
-    _add_node_bodies(spec, {n: p.part for n, p in plans.items()}, _node_body_order(template, plans, opts, index),
+    node_order = _node_body_order(template, plans, opts, index)
+    _add_node_bodies(spec, {n: p.part for n, p in plans.items()}, node_order,
                      {n: p.nodes for n, p in plans.items()}, {n: p.masses for n, p in plans.items()})
     owners = {name: _add_flex(spec, plan, opts, index) for name, plan in plans.items()}
     if opts.contacts and "tongue" in owners:
@@ -657,7 +658,8 @@ def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[m
         index.notes.append(f"solver iterations capped at {NEWTON_ITERATIONS}: the TMJ guide equality makes every "
                            "step a Newton solve, and the cap stops MuJoCo's qacc_smooth CG (which only seeds "
                            "Newton) from running 100 unconverged iterations per step")
-    n_bodies = len(spec.bodies)
+    # counted, not len(spec.bodies), which takes MuJoCo 4.1 ~18 s on the full template (quadratic)
+    n_bodies = 1 + sum(not p.fixed for p in template.rigid.values()) + 2 * len(node_order)
     if n_bodies > ARENA_BODIES:
         # The collision broadphase's scratch space grows with the number of bodies: the full face
         # (~33k bodies) needs ~0.8 GB beyond the base arena.
