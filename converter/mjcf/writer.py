@@ -68,13 +68,12 @@ CONTACT_STOP = (4, 16)  # contype/conaffinity bits of the two bite stops (one pe
 # stop the other side's point, which lies 0.6-0.7 mm below it at rest; bit 8 is the tongue's)
 _AXES = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
 ARENA_BASE, ARENA_BODIES, ARENA_PER_BODY = 512 << 20, 5000, 48 << 10  # bytes, bodies, bytes per extra body
-# Solver iteration cap when an always-active equality row (the TMJ guide) is present. Under
-# integrator="discrete" with solver="Newton", MuJoCo 4.0.1's ``opt.iterations`` caps both the Newton
-# iterations and the block-preconditioned CG that computes qacc_smooth. With any constraint row the
-# step is the Newton solution (a direct sparse Cholesky; 1-3 iterations in every scenario), and the
-# smooth CG only seeds it, yet at the default cap of 100 it ran all 100 iterations every step without
-# converging: ~22 % of the step. Measured on jaw_hyoid_tongue /a/ and /i/: caps 4-100 give identical end
-# postures (to 1e-4 mm); see benchmarks/forward.py --sweep.
+# Solver iteration cap when an always-active equality row (the TMJ guide) is present, so that every
+# step is a Newton solve (1-3 iterations in every scenario; the same end postures to 1e-4 mm for caps
+# 4-100). In MuJoCo 4.0.1 the cap also bounded the block-preconditioned CG that seeded Newton with
+# qacc_smooth, which at the default 100 ran 100 unconverged iterations every step (~22 % of it); 4.1
+# solves qacc_smooth by a direct Cholesky under Newton (changelog 4.1.0 item 13), so the cap now only
+# stops a Newton solve that would not converge (counted by `frankmj simulate`).
 NEWTON_ITERATIONS = 10
 
 
