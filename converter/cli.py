@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
-
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from converter import __version__
 from converter.errors import FrankmjError
@@ -47,22 +48,31 @@ def cmd_template_report(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from converter.mjcf.export import write_model_folder
-    from converter.sim.cli import print_summary, run_scenario
+    from converter.mjcf.export import write_model_files
+    from converter.outdir import OutputFolder
+    from converter.progress import stage_printer, wanted
+    from converter.sim.cli import load_handle, print_summary, simulate_into
     from converter.template import build_template
     from converter.template.report import format_report, template_report
 
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "vowel_a.toml"
+    out = OutputFolder(args.out, "demo", inputs=[scenario], force=args.force)
+    say = stage_printer(wanted())
     t0 = time.perf_counter()
+    say("building the FRANK template")
     print(format_report(template_report(build_template("frank"))))
     print(f"\nBuilt the FRANK template in {time.perf_counter() - t0:.1f} s.\n")
-    out = Path(args.out)
-    model = write_model_folder(build_template("jaw_hyoid_tongue"), out / "jaw_hyoid_tongue")
-    print(f"Exported the jaw-hyoid-tongue model to {model}/ (open scene.xml in MuJoCo's viewer).")
-    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "vowel_a.toml"
-    result = run_scenario(scenario, model, out / "vowel_a")
-    print_summary(result, out / "vowel_a")
+    with out.writing() as staging:
+        say("exporting the jaw-hyoid-tongue model")
+        model = staging / "jaw_hyoid_tongue"
+        model.mkdir()
+        write_model_files(build_template("jaw_hyoid_tongue"), model)
+        shown = out.path / "jaw_hyoid_tongue"
+        print(f"Exported the jaw-hyoid-tongue model to {shown}/ (open scene.xml in MuJoCo's viewer).")
+        (staging / "vowel_a").mkdir()
+        result = simulate_into(scenario, load_handle(model, ""), staging / "vowel_a", shown=out.path / "vowel_a",
+                               model_label=str(shown), progress=wanted())
+    print_summary(result, out.path / "vowel_a")
     return 0 if result["stable"] else 1
 
 
@@ -83,7 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("demo", help="start here: template report, export a model, simulate the vowel /a/")
-    p.add_argument("--out", default="frankmj-demo", help="output folder (default ./frankmj-demo)")
+    from converter.mjcf.cli import add_out_options
+
+    add_out_options(p, required=False, default="frankmj-demo")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("template", help="inspect the FRANK template")
@@ -117,40 +129,35 @@ def _add_optional_commands(sub: argparse._SubParsersAction) -> None:
         mod.add_commands(sub)
 
 
-#: The two warnings MuJoCo 4.0.1 raises on most steps of a flex model under ``integrator="discrete"``
-#: when its block-preconditioned M + K solve (which only seeds the Newton solve) hits the iteration
-#: cap; the second is the first reported as a singular inertia.
-_FLEX_PRECONDITIONER_WARNINGS = ("Flex stiffness is too ill-conditioned",
-                                 "Inertia matrix is too close to singular, or the effective-metric solve")
-
-
 def _quiet_mujoco_warnings() -> None:
-    """Print each kind of MuJoCo warning once, on one line (run summaries count them all).
+    """Print each kind of MuJoCo warning once per process (:mod:`converter.mjwarnings`)."""
+    from converter.mjwarnings import install
 
-    MuJoCo's discrete integrator reports the ill-conditioned flex preconditioner on most steps of
-    soft-tissue models; it changes cost, not results (measured: see the flex notes), so repeating it
-    would drown the output.
-    """
-    import mujoco
+    install()
 
-    seen: set[str] = set()
 
-    def handler(message: str) -> None:
-        text = message.strip()
-        if text.startswith(_FLEX_PRECONDITIONER_WARNINGS):
-            key = "flex preconditioner"
-            line = ("frankmj: MuJoCo reports that the M+K solve seeding its Newton solve stopped "
-                    "under-converged (its 'ill-conditioned flex stiffness' and 'inertia close to "
-                    "singular' warnings). Expected for soft-tissue models and harmless: the Newton "
-                    "solve still converges (README, Speed). Shown once.")
-        else:
-            key = text.split(":")[0][:60]
-            line = f"frankmj: MuJoCo warning (shown once): {text.split('. ')[0]}"
-        if key not in seen:
-            seen.add(key)
-            print(line, file=sys.stderr)
+class _StderrHandler(logging.StreamHandler):
+    """A logging handler that writes to whatever ``sys.stderr`` is at the time of the record."""
 
-    mujoco.set_mju_user_warning(handler)
+    @property  # type: ignore[override]
+    def stream(self):  # noqa: D102
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value) -> None:
+        pass
+
+
+def _log_warnings_to_stderr() -> None:
+    """Show the library's warnings (e.g. a model folder's unusable model.mjb) as their own lines."""
+    logger = logging.getLogger("converter")
+    if not any(isinstance(h, _StderrHandler) for h in logger.handlers):
+        handler = _StderrHandler()
+        handler.setLevel(logging.WARNING)
+        logger.addHandler(handler)
+        logger.propagate = False  # one line each, not again through a root handler another library set up
+        if logger.level == logging.NOTSET:
+            logger.setLevel(logging.WARNING)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -160,6 +167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 1
     _quiet_mujoco_warnings()
+    _log_warnings_to_stderr()
     try:
         return int(args.func(args) or 0)
     except FrankmjError as exc:

@@ -108,6 +108,15 @@ def fetch(path: str) -> Path:
     return _download(entry)
 
 
+def library_folders() -> list[Path]:
+    """The folders frankmj reads the library from (the local copy, a ``FRANKMJ_CACHE``): never outputs."""
+    value = os.environ.get(ENV_VAR)
+    folders = [Path(value).expanduser()] if value else []
+    if os.environ.get("FRANKMJ_CACHE"):
+        folders.append(Path(os.environ["FRANKMJ_CACHE"]).expanduser())
+    return folders
+
+
 def _download(entry: RegistryEntry) -> Path:
     import pooch  # imported lazily: only needed when no local copy is configured
 

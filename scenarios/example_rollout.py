@@ -1,13 +1,15 @@
 """Start here: load a task environment, run a policy, save a video. Copy this file and edit it.
 
-Run (the model folder comes from ``frankmj export-mjcf``)::
+Run (the model folder comes from ``frankmj export-mjcf``; the library from ``$FRANKMJ_ARTISYNTH_DIR``
+or the download cache)::
 
-    FRANKMJ_ARTISYNTH_DIR=/work/shared/artisynth_models frankmj export-mjcf --template jaw_hyoid --out /tmp/jh
-    MUJOCO_GL=egl python scenarios/example_rollout.py /tmp/jh --out /tmp/example
+    frankmj export-mjcf --template jaw_hyoid --out jh
+    MUJOCO_GL=egl python scenarios/example_rollout.py jh --out example
 
-It runs the ``posture`` task (reach the end posture of scenarios/vowel_a.toml) twice: with zero
-activations, then with a hand-written feedback policy on two jaw-opening muscle groups, prints the
-returns and writes ``/tmp/example/feedback.mp4``. For many episodes in parallel use
+The model folder is the first argument, else ``$FRANKMJ_MODEL_DIR``. It runs the ``posture`` task
+(reach the end posture of scenarios/vowel_a.toml) twice: with zero activations, then with a
+hand-written feedback policy on two jaw-opening muscle groups, prints the returns and writes
+``example/feedback.mp4`` (a new folder, or one this script wrote before: see converter.outdir). For many episodes in parallel use
 ``frankmj rollout MODEL_DIR --task posture --episodes 8 --workers 2 --out DIR --video`` instead.
 """
 
@@ -15,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import os
-from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless OpenGL; must be set before mujoco is imported
 
@@ -24,6 +25,7 @@ import numpy as np  # noqa: E402
 from converter import envs  # noqa: E402
 from converter.envs.policies import ZeroPolicy  # noqa: E402
 from converter.envs.rollout import VideoSpec, run_episode  # noqa: E402
+from converter.outdir import OutputFolder  # noqa: E402
 
 
 class JawOpenerFeedback:
@@ -51,11 +53,13 @@ class JawOpenerFeedback:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("model_dir", help="model folder written by frankmj export-mjcf")
-    parser.add_argument("--out", default="/tmp/frankmj-example", help="output folder")
+    parser.add_argument("model_dir", nargs="?", default=os.environ.get("FRANKMJ_MODEL_DIR"),
+                        help="model folder written by frankmj export-mjcf (default $FRANKMJ_MODEL_DIR)")
+    parser.add_argument("--out", default="frankmj-example", help="output folder (default ./frankmj-example)")
     args = parser.parse_args()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if not args.model_dir:
+        parser.error("give the model folder (or set FRANKMJ_MODEL_DIR)")
+    output = OutputFolder(args.out, "example-rollout", inputs=[args.model_dir])
 
     # 1. The environment: a dm_control Environment. task_kwargs choose the action space and seed;
     #    environment_kwargs the episode length and time steps (s).
@@ -75,9 +79,11 @@ def main() -> None:
     print(f"zero policy: return {total:.2f}, final marker error {env.task.marker_error(env.physics) * 1e3:.2f} mm")
 
     # 3. The same with run_episode, which also records the episode (npz) and a video (mp4).
-    result = run_episode(env, JawOpenerFeedback(), seed=0, out_dir=out, index=0,
-                         video=VideoSpec(width=320, height=240, fps=25, camera="midsagittal"))
-    os.replace(result["video"], out / "feedback.mp4")
+    with output.writing() as staging:
+        result = run_episode(env, JawOpenerFeedback(), seed=0, out_dir=staging, index=0,
+                             video=VideoSpec(width=320, height=240, fps=25, camera="midsagittal"))
+        os.replace(result["video"], staging / "feedback.mp4")
+    out = output.path
     print(f"feedback policy: return {result['return']:.2f}, final marker error "
           f"{result['final_marker_error_m'] * 1e3:.2f} mm; wrote {out / 'feedback.mp4'}, {out / 'episode_0000.npz'}")
 

@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from pathlib import Path
 
 from converter.errors import InputError
+from converter.mjcf.cli import add_out_options
 
 
 def _json_dict(text: str | None, what: str) -> dict:
@@ -60,7 +62,9 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     cfg = RolloutConfig(model_dir=args.model_dir, task=args.task, out_dir=args.out, policy=policy,
                         policy_file=policy_file, policy_kwargs=_json_dict(args.policy_kwargs, "--policy-kwargs"), episodes=args.episodes, seed=args.seed, workers=args.workers,
                         task_kwargs=task_kwargs, environment_kwargs=env_kwargs, video=video)
-    summary = rollout(cfg, show_progress=not args.json)
+    from converter.progress import wanted
+
+    summary = rollout(cfg, show_progress=wanted(args.json), force=args.force)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -71,7 +75,7 @@ def cmd_rollout(args: argparse.Namespace) -> int:
               f"on {summary['workers']} worker(s), {summary['wall_s']:.1f} s")
         if summary["diverged"]:
             print(f"  {summary['diverged']} episode(s) diverged (see summary.json)")
-        print(f"  wrote {args.out}/episode_*.npz" + (", episode_*.mp4" if video else "") + ", summary.json")
+        print(f"  wrote {Path(args.out).resolve()}/episode_*.npz" + (", episode_*.mp4" if video else "") + ", summary.json")
     return 0 if not summary["diverged"] else 1
 
 
@@ -84,9 +88,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--policy-kwargs", help='policy options as JSON: random {"scale": 0.3}; inverse: '
                    'converter.inverse TrackingConfig fields, e.g. {"wa": 0.01}')
     p.add_argument("--episodes", type=int, default=1, help="number of episodes (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="episode i uses seed + i (default 0)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="episode i uses seed + i (default 0) for the task's random state: it draws the random "
+                        "policy's activations and, with --task-kwargs '{\"random_start\": A}' (A > 0, posture), "
+                        "the random start; the zero, open-loop and inverse policies from a fixed start are "
+                        "deterministic, so there the seed changes nothing")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
-    p.add_argument("--out", required=True, help="output folder")
+    add_out_options(p)
     p.add_argument("--trajectory", help="track: marker trajectory .npz (names, time, positions)")
     p.add_argument("--controls", choices=("muscles", "exciters"), default=None, help="action space (default muscles)")
     p.add_argument("--bilateral", action="store_true", default=None, help="one action per left/right pair")

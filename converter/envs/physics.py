@@ -34,7 +34,7 @@ from dm_control import mujoco as dm_mujoco
 from dm_control.mujoco import wrapper
 from dm_control.rl import control
 
-from converter.errors import InputError
+from converter.errors import FormatError, InputError
 
 #: MuJoCo warnings that do not invalidate the state of a frankmj model (see the module docstring).
 BENIGN_WARNINGS = (mujoco.mjtWarning.mjWARN_INERTIA,)
@@ -46,25 +46,25 @@ SOURCES = ("auto", "mjb", "xml")
 
 def load_compiled(folder: str | Path, source: str = "auto") -> mujoco.MjModel:
     """The compiled ``MjModel`` of a model folder from ``model.mjb`` or ``model.xml`` (module docstring)."""
-    from converter.mjcf.export import load_index, load_model
+    from converter.mjcf.export import load_binary, load_index, load_model
 
     if source not in SOURCES:
         raise InputError(f"model source must be one of {', '.join(SOURCES)}, not {source!r}")
     folder = Path(folder)
     index = load_index(folder)
     mjb = folder / "model.mjb"
-    if source in ("auto", "mjb"):
-        try:
-            model = mujoco.MjModel.from_binary_path(str(mjb))
-        except Exception as exc:  # missing, or written by another MuJoCo version
+    if source in ("auto", "mjb") and (mjb.is_file() or source == "mjb"):
+        model, problem = load_binary(mjb)
+        if model is None:  # truncated, empty, or written by another MuJoCo version
             if source == "mjb":
-                raise InputError(f"{mjb}: cannot load ({exc})") from None
-            log.info("loading model.xml: %s does not load (%s)", mjb, exc)
+                raise FormatError(mjb, f"cannot load ({problem})")
+            log.warning("frankmj: warning: %s: %s; compiling model.xml instead", mjb, problem)
         else:
             sizes = (model.nq, model.nv, model.nu)
             if source == "mjb" or sizes == tuple(index.get(k, s) for k, s in zip(("nq", "nv", "nu"), sizes)):
                 return model
-            log.warning("%s does not match model.json (nq, nv, nu); loading model.xml", mjb)
+            log.warning("frankmj: warning: %s does not match model.json (nq, nv, nu); compiling model.xml instead", mjb)
+        return load_model(folder, use_binary=False)
     return load_model(folder)
 
 
@@ -79,6 +79,9 @@ class Physics(dm_mujoco.Physics):
 
         ``timestep`` (s) overrides the model's physics time step (``model.opt.timestep``).
         """
+        from converter.mjwarnings import install
+
+        install()  # dm_control's handler logged MuJoCo's warnings again after every reset: once per process
         model = load_compiled(folder, source)
         if timestep is not None:
             from converter.mjcf.writer import check_timestep

@@ -19,13 +19,15 @@ from __future__ import annotations
 import json
 import os
 import queue as queue_mod
+import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from converter.errors import InputError
+from converter.outdir import OutputFolder
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,7 @@ def run_episode(env, policy, seed: int, out_dir: str | Path | None = None, index
 
     env.task.reseed(seed)
     t0 = time.perf_counter()
+    warnings0 = int(getattr(env.physics, "benign_warnings", 0))
     ts = env.reset()
     policy.reset(env)
     rec = _VideoRecorder(env, video) if video is not None else None
@@ -159,7 +162,7 @@ def run_episode(env, policy, seed: int, out_dir: str | Path | None = None, index
     result = {"index": index, "seed": seed, "return": float(np.sum(rewards)), "steps": k,
               "mean_marker_error_m": float(np.mean(err[1:])) if k else float(err[0]),
               "final_marker_error_m": float(err[-1]), "wall_s": wall, "diverged": diverged,
-              "benign_warnings": int(getattr(env.physics, "benign_warnings", 0))}
+              "benign_warnings": int(getattr(env.physics, "benign_warnings", 0)) - warnings0}
     if out_dir is not None:
         out = Path(out_dir)
         arrays = {f"obs_{key}": np.stack(v) for key, v in obs.items()}
@@ -200,49 +203,69 @@ def _worker_run(i: int) -> dict:
     return run_episode(_WORKER["env"], _WORKER["policy"], cfg.seed + i, cfg.out_dir, i, cfg.video, progress=q.put)
 
 
-def rollout(cfg: RolloutConfig, show_progress: bool = True) -> dict:
-    """Run ``cfg.episodes`` episodes on ``cfg.workers`` processes; writes and returns ``summary.json``."""
+def rollout(cfg: RolloutConfig, show_progress: bool = True, out: OutputFolder | None = None,
+            force: bool = False) -> dict:
+    """Run ``cfg.episodes`` episodes on ``cfg.workers`` processes; writes and returns ``summary.json``.
+
+    Files go to ``out`` (default: ``cfg.out_dir`` as an :class:`~converter.outdir.OutputFolder` of
+    ``rollout``, with ``force``), written atomically once every episode is done; the environment and policy are built
+    (and so checked) before anything is written.
+    """
+    if cfg.episodes < 1 or cfg.workers < 1:
+        raise InputError("episodes and workers must be >= 1")
+    os.environ.setdefault("MUJOCO_GL", "egl")  # inherited by the spawned workers
+    t0 = time.perf_counter()
+    env, policy = _make(cfg)  # validates everything here, with a clear error, before spawning
+    if out is None:
+        out = OutputFolder(cfg.out_dir, "rollout", inputs=[cfg.model_dir, cfg.policy_file,
+                                                           cfg.task_kwargs.get("trajectory")], force=force)
+    with out.writing() as staging:
+        results = _episodes(replace(cfg, out_dir=str(staging)), env, policy, show_progress)
+        for r in results:
+            if "video" in r:
+                r["video"] = str(out.final(r["video"]))
+        summary = _summary(cfg, env, results, time.perf_counter() - t0)
+        (staging / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return summary
+
+
+def _episodes(cfg: RolloutConfig, env, policy, show_progress: bool) -> list[dict]:
+    """Every episode's result, in order (in this process, or on ``cfg.workers`` spawned ones)."""
     import multiprocessing as mp
 
     from tqdm import tqdm
 
-    if cfg.episodes < 1 or cfg.workers < 1:
-        raise InputError("episodes and workers must be >= 1")
-    out = Path(cfg.out_dir)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out} exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
-    os.environ.setdefault("MUJOCO_GL", "egl")  # inherited by the spawned workers
-    t0 = time.perf_counter()
-    env, policy = _make(cfg)  # validates everything here, with a clear error, before spawning
-    steps, ctrl_dt, phys_dt = env.task.episode_steps, env.control_timestep(), env.physics.timestep()
-    bar = tqdm(total=steps * cfg.episodes, unit="step", desc=f"{cfg.task} x{cfg.episodes}", disable=not show_progress,
-               leave=False)
+    bar = tqdm(total=env.task.episode_steps * cfg.episodes, unit="step", desc=f"{cfg.task} x{cfg.episodes}",
+               disable=not show_progress, leave=False, file=sys.stderr)
     workers = min(cfg.workers, cfg.episodes)
     try:
         if workers == 1:
-            results = [run_episode(env, policy, cfg.seed + i, out, i, cfg.video, progress=bar.update)
-                       for i in range(cfg.episodes)]
-        else:
-            del env, policy
-            ctx = mp.get_context("spawn")
-            q = ctx.Queue()
-            with ctx.Pool(workers, initializer=_worker_init, initargs=(cfg, q)) as pool:
-                pending = pool.map_async(_worker_run, range(cfg.episodes), chunksize=1)
-                while not pending.ready():
-                    try:
-                        bar.update(q.get(timeout=0.1))
-                    except queue_mod.Empty:
-                        pass
-                results = pending.get()
-                while True:
-                    try:
-                        bar.update(q.get_nowait())
-                    except queue_mod.Empty:
-                        break
+            return [run_episode(env, policy, cfg.seed + i, cfg.out_dir, i, cfg.video, progress=bar.update)
+                    for i in range(cfg.episodes)]
+        ctx = mp.get_context("spawn")
+        q = ctx.Queue()
+        with ctx.Pool(workers, initializer=_worker_init, initargs=(cfg, q)) as pool:
+            pending = pool.map_async(_worker_run, range(cfg.episodes), chunksize=1)
+            while not pending.ready():
+                try:
+                    bar.update(q.get(timeout=0.1))
+                except queue_mod.Empty:
+                    pass
+            results = pending.get()
+            while True:
+                try:
+                    bar.update(q.get_nowait())
+                except queue_mod.Empty:
+                    break
+        return results
     finally:
         bar.close()
-    wall = time.perf_counter() - t0
+
+
+def _summary(cfg: RolloutConfig, env, results: list[dict], wall: float) -> dict:
+    """The ``summary.json`` of a rollout."""
+    steps, ctrl_dt, phys_dt = env.task.episode_steps, env.control_timestep(), env.physics.timestep()
+    workers = min(cfg.workers, cfg.episodes)
     total = sum(r["steps"] for r in results)
     summary = {
         "task": cfg.task, "model": str(Path(cfg.model_dir).resolve()), "policy": cfg.policy,
@@ -260,5 +283,4 @@ def rollout(cfg: RolloutConfig, show_progress: bool = True) -> dict:
         "steps_per_second_per_worker": total / max(sum(r["wall_s"] for r in results), 1e-12),
         "episode_results": results,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return summary

@@ -21,21 +21,43 @@ def subject_toml(path: str | Path) -> Path:
 def cmd_export(args: argparse.Namespace) -> int:
     from converter.mjcf.export import load_index, load_model, write_model_folder
     from converter.mjcf.writer import WriterOptions
-    from converter.template import build_template
+    from converter.outdir import OutputFolder
+    from converter.progress import stage_printer, wanted
 
+    say = stage_printer(wanted())
     opts = WriterOptions() if args.timestep is None else WriterOptions(timestep=args.timestep)
     if args.subject:
-        from converter.subject.pipeline import BuildOptions, build_subject
+        from converter.subject.cli import build_subject_command
 
-        _, folder = build_subject(subject_toml(args.subject), args.out, BuildOptions(writer=opts))
+        _, summary, _ = build_subject_command(subject_toml(args.subject), args.out, "export-mjcf", force=args.force,
+                                              writer=opts, progress=wanted(), say=say)
+        folder = Path(summary["model"]).parent
     else:
-        folder = write_model_folder(build_template(args.template), args.out, opts)
+        from converter.template import PRESETS, build_template
+
+        if args.template not in PRESETS:
+            raise InputError(f"--template {args.template}: unknown template; choose one of {', '.join(sorted(PRESETS))}")
+        out = OutputFolder(args.out, "export-mjcf", force=args.force)
+        say(f"building the {args.template} template")
+        template = build_template(args.template)
+        say(f"writing and compiling the MuJoCo model into {out.path}")
+        folder = write_model_folder(template, out, opts)
     m = load_model(folder)
     # the export compiled model.xml once already (a minute or two for the full template): report that
     plain = load_index(folder).get("xml_reload_check") or {}
     print(f"wrote {folder}: nq {m.nq}, nv {m.nv}, nu {m.nu}, {m.ntendon} tendons, {m.nflex} flex, dt {m.opt.timestep:g} s "
           f"(reloaded from model.xml: nq {plain.get('nq')}, nv {plain.get('nv')}, nu {plain.get('nu')})")
     return 0
+
+
+def add_out_options(p: argparse.ArgumentParser, required: bool = True, default: str | None = None) -> None:
+    """The shared ``--out DIR`` and ``--force`` options (the rules: :mod:`converter.outdir`)."""
+    p.add_argument("--out", required=required, default=default, metavar="DIR",
+                   help="output folder: created, or replaced atomically if it holds this command's own unchanged "
+                        "output; any other non-empty folder is refused" + (f" (default {default})" if default else ""))
+    p.add_argument("--force", action="store_true",
+                   help="use --out even if it holds other files: the old folder is first renamed, untouched, to "
+                        "DIR.backup-<time> beside it (never the current directory or a folder holding an input)")
 
 
 def add_timestep_option(p: argparse.ArgumentParser, what: str) -> None:
@@ -51,6 +73,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--template", default="frank", help="template preset: frank, jaw_hyoid_tongue, jaw_hyoid (default frank)")
     g.add_argument("--subject", help="a subject: its subject.toml or the folder holding it (registers the template "
                                      "to it first, as build-subject does)")
-    p.add_argument("--out", required=True, help="output folder (replaced atomically)")
+    add_out_options(p)
     add_timestep_option(p, "the model's")
     p.set_defaults(func=cmd_export)

@@ -1,6 +1,7 @@
 """Write a Menagerie-style model folder and load it back.
 
-Folder layout (written atomically: into a temporary sibling folder that is renamed at the end)::
+Folder layout (written through :class:`converter.outdir.OutputFolder`: atomically, replacing only a
+previous export)::
 
     DIR/model.xml    the model (meshes referenced from assets/)
     DIR/scene.xml    includes model.xml; a neutral scene to open in MuJoCo's viewer
@@ -27,18 +28,20 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from converter import __version__
-from converter.errors import InputError
+from converter.errors import FormatError, InputError
 from converter.mjcf.writer import ModelIndex, WriterOptions, build_spec
+from converter.outdir import OutputFolder
 from converter.template.model import Template
+
+log = logging.getLogger(__name__)
 
 SCENE_TEMPLATE = Path(__file__).resolve().parents[2] / "mjcf_templates" / "scene.xml"
 
@@ -86,37 +89,21 @@ its copyright notices and citing the original work:
 {CITATIONS}"""
 
 
-def write_model_folder(template: Template, out_dir: str | Path, opts: WriterOptions | None = None) -> Path:
-    """Write the model folder for ``template`` to ``out_dir`` (replaced atomically). Returns its path."""
-    out_dir = Path(out_dir).resolve()
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"{out_dir} exists and is not a directory")
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
-    try:
-        _write(template, tmp, opts or WriterOptions())
-        replace_folder(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out_dir
+def write_model_folder(template: Template, out_dir: str | Path | OutputFolder, opts: WriterOptions | None = None) -> Path:
+    """Write the model folder for ``template`` to ``out_dir`` and return its path.
+
+    A path is checked and written as :class:`~converter.outdir.OutputFolder` of ``export-mjcf`` (only a
+    previous export is replaced, atomically; nothing is left on error); an ``OutputFolder`` is used as given.
+    """
+    out = out_dir if isinstance(out_dir, OutputFolder) else OutputFolder(out_dir, "export-mjcf")
+    with out.writing() as staging:
+        write_model_files(template, staging, opts or WriterOptions())
+    return out.path
 
 
-def replace_folder(staged: Path, out: Path) -> None:
-    """Put the finished folder ``staged`` at ``out`` (a sibling), replacing any existing ``out``.
-
-    Two renames on one file system: a reader sees the old folder or the new one, never a mix, and a
-    failure before this call leaves ``out`` untouched."""
-    if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        out.rename(old)
-        staged.rename(out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        staged.rename(out)
-
-
-def _write(template: Template, folder: Path, opts: WriterOptions) -> None:
+def write_model_files(template: Template, folder: Path, opts: WriterOptions | None = None) -> None:
+    """Write the files of the model folder into the existing empty ``folder`` (no checks, not atomic)."""
+    opts = opts or WriterOptions()
     assets = folder / "assets"
     assets.mkdir()
     for part in template.rigid.values():
@@ -147,44 +134,88 @@ def _write(template: Template, folder: Path, opts: WriterOptions) -> None:
 
 
 def load_index(folder: str | Path) -> dict:
-    """The ``model.json`` of a model folder."""
+    """The ``model.json`` of a model folder (:class:`FormatError` naming the file when it is broken)."""
     path = Path(folder) / "model.json"
+    if not Path(folder).is_dir():
+        raise InputError(f"{folder}: no such model folder")
     if not path.is_file():
         raise InputError(f"{folder} is not a frankmj model folder (no model.json)")
-    return json.loads(path.read_text(encoding="utf-8"))
+    try:
+        index = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise FormatError(path, "not a text file (model.json is corrupted)") from None
+    except json.JSONDecodeError as exc:
+        raise FormatError(path, f"not valid JSON ({exc.msg})", exc.lineno) from None
+    if not isinstance(index, dict) or not isinstance(index.get("flexes", {}), dict):
+        raise FormatError(path, "not a frankmj model index (expected a JSON object with nq, nv, nu, flexes, ...)")
+    return index
 
 
 def load_spec(folder: str | Path) -> mujoco.MjSpec:
     """The MjSpec of a model folder with the flex materials of ``model.json`` re-applied."""
     folder = Path(folder)
     index = load_index(folder)
-    spec = mujoco.MjSpec.from_file(str(folder / "model.xml"))
+    xml = folder / "model.xml"
+    if not xml.is_file():
+        raise InputError(f"{xml}: missing (a model folder needs its model.xml)")
+    spec = _mujoco_call(xml, "not a valid MuJoCo model", lambda: mujoco.MjSpec.from_file(str(xml)))
     for flex in spec.flexes:
         info = index.get("flexes", {}).get(flex.name)
-        if info is not None:
+        if isinstance(info, dict):
             flex.elastic3d = int(info.get("elastic3d", 0))
     return spec
 
 
-def load_model(folder: str | Path) -> mujoco.MjModel:
+def _mujoco_call(path: Path, what: str, call):
+    """``call()``, with MuJoCo's ValueError turned into a one-line :class:`FormatError` about ``path``."""
+    try:
+        return call()
+    except ValueError as exc:
+        detail = " ".join(str(exc).split())[:300]
+        raise FormatError(path, f"{what} ({detail})") from None
+
+
+def load_model(folder: str | Path, use_binary: bool = True) -> mujoco.MjModel:
     """The model of a folder exactly as frankmj wrote it (SNH flex material included).
 
     Reads ``model.mjb`` when it is the compiled ``model.xml`` of the folder (same XML sha256, same
-    MuJoCo version), else compiles ``model.xml`` with the materials of ``model.json`` re-applied.
+    MuJoCo version), else compiles ``model.xml`` with the materials of ``model.json`` re-applied. A
+    binary that fails to load (truncated, empty) or does not match ``model.json`` is reported in one
+    warning and the XML is compiled instead (``use_binary=False``: always).
     """
-    binary = binary_path(folder)
+    binary = binary_path(folder) if use_binary else None
     if binary is not None:
-        return mujoco.MjModel.from_binary_path(str(binary))
-    return load_spec(folder).compile()
+        model, problem = load_binary(binary)
+        if model is not None:
+            index = load_index(folder)
+            if all(index.get(k) in (None, getattr(model, k)) for k in ("nq", "nv", "nu")):
+                return model
+            problem = "its nq, nv, nu differ from model.json"
+        log.warning("frankmj: warning: %s: %s; compiling model.xml instead", binary, problem)
+    spec = load_spec(folder)
+    return _mujoco_call(Path(folder) / "model.xml", "does not compile", spec.compile)
+
+
+def load_binary(path: Path) -> tuple[mujoco.MjModel | None, str]:
+    """``(model, "")`` from a ``.mjb``, or ``(None, why not)``; MuJoCo's own warnings go into the reason."""
+    said: list[str] = []
+    before = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda msg: said.append(" ".join(msg.split())))
+    try:
+        return mujoco.MjModel.from_binary_path(str(path)), ""
+    except ValueError as exc:
+        return None, "; ".join(said[:1] or [str(exc).strip()]) or "cannot be loaded"
+    finally:
+        mujoco.set_mju_user_warning(before)
 
 
 def binary_path(folder: str | Path) -> Path | None:
     """``model.mjb`` of a folder if it is the compiled form of its current ``model.xml``, else None."""
     folder = Path(folder)
     info = load_index(folder).get("binary")
-    if not info:
+    if not isinstance(info, dict):
         return None
-    mjb, xml = folder / info.get("file", "model.mjb"), folder / "model.xml"
+    mjb, xml = folder / str(info.get("file", "model.mjb")), folder / "model.xml"
     if not (mjb.is_file() and xml.is_file()) or info.get("mujoco_version") != mujoco.__version__:
         return None
     if hashlib.sha256(xml.read_bytes()).hexdigest() != info.get("model_xml_sha256"):

@@ -101,12 +101,14 @@ class WriterOptions:
 
 
 MAX_TIMESTEP = 0.05  # s: beyond this the discrete step's damping swamps the dynamics (0.75 mm at 20 ms)
+MIN_TIMESTEP = 1e-4  # s: 50x finer than the exported 5 ms; below it a run takes hours per simulated second
 
 
 def check_timestep(dt: float, what: str = "timestep") -> float:
     """``dt`` in seconds if it is a usable MuJoCo step for these models, else :class:`InputError`.
 
-    Up to :data:`MAX_TIMESTEP`; values above 1 s are taken for milliseconds by mistake and named so.
+    From :data:`MIN_TIMESTEP` to :data:`MAX_TIMESTEP`; values above 1 s are taken for milliseconds by
+    mistake and named so.
     """
     try:
         dt = float(dt)
@@ -117,6 +119,9 @@ def check_timestep(dt: float, what: str = "timestep") -> float:
     if dt > MAX_TIMESTEP:
         hint = f" (is {dt:g} in milliseconds? frankmj uses seconds: {dt / 1000:g} s)" if dt >= 1 else ""
         raise InputError(f"{what} {dt:g} s is larger than {MAX_TIMESTEP} s{hint}")
+    if dt < MIN_TIMESTEP:
+        raise InputError(f"{what} {dt:g} s is smaller than {MIN_TIMESTEP:g} s (a run would take hours per simulated "
+                         "second; models are written with 0.005 s)")
     return dt
 
 

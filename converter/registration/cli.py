@@ -4,46 +4,27 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Callable
 
-from converter.registration.timing import ProgressFn
-
-
-def _bar() -> tuple[ProgressFn, Callable[[], None]]:
-    """A tqdm progress callback (one bar per stage) and a function closing the bars."""
-    from tqdm import tqdm
-
-    bars: dict[str, tqdm] = {}
-
-    def progress(stage: str, done: int, total: int) -> None:
-        bar = bars.get(stage)
-        if bar is None:
-            bar = bars[stage] = tqdm(total=total, desc=stage, leave=False)
-        bar.total = max(bar.total or 0, total)
-        bar.n = done
-        bar.refresh()
-
-    def close() -> None:
-        for b in bars.values():
-            b.close()
-
-    return progress, close
+from converter.mjcf.cli import add_out_options
 
 
 def handler(args: argparse.Namespace) -> int:
+    from converter.outdir import OutputFolder
+    from converter.progress import stage_bars, wanted
     from converter.registration import experiments
 
-    out = experiments.check_out_dir(args.out)
-    progress, close = _bar()
+    out = OutputFolder(args.out, "bench-registration", force=args.force)
+    progress, close = stage_bars(wanted(args.json))
     try:
-        if args.case == "synthetic":
-            result = experiments.run_synthetic(out, progress=progress)
-            table = experiments.synthetic_table(result)
-            summary: object = {k: {kk: vv for kk, vv in v.items() if kk != "levels"} if isinstance(v, dict) else v for k, v in result.items()}
-        else:
-            result = experiments.run_real(out, progress=progress, peers=not args.no_peers)
-            table = experiments.real_table(result)
-            summary = result["rows"]
+        with out.writing() as staging:
+            if args.case == "synthetic":
+                result = experiments.run_synthetic(staging, progress=progress)
+                table = experiments.synthetic_table(result)
+                summary: object = {k: {kk: vv for kk, vv in v.items() if kk != "levels"} if isinstance(v, dict) else v for k, v in result.items()}
+            else:
+                result = experiments.run_real(staging, progress=progress, peers=not args.no_peers)
+                table = experiments.real_table(result)
+                summary = result["rows"]
     finally:
         close()
     print(json.dumps(summary, indent=2, default=float) if args.json else table)
@@ -58,7 +39,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:  # type: ignor
         description="Run SPFFD against its baselines; writes CSV/PNG/JSON into --out.",
     )
     p.add_argument("case", choices=["synthetic", "real"])
-    p.add_argument("--out", required=True, help="output folder (created)")
+    add_out_options(p)
     p.add_argument("--json", action="store_true", help="print the final values as JSON instead of a table")
     p.add_argument("--no-peers", action="store_true", help="real case: skip nricp / pycpd")
     p.set_defaults(func=handler)

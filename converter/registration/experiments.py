@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from converter.data import fetch
-from converter.errors import FormatError, InputError
+from converter.errors import FormatError
 from converter.registration.baselines.mmrep import mmrep
 from converter.registration.baselines.peers import cpd, cpd_available, nricp
 from converter.registration.elements import FloatArray, IntArray, boundary_faces
@@ -346,10 +346,3 @@ def run_real(out: Path, progress: ProgressFn = no_progress, peers: bool = True, 
 
 def real_table(result: dict[str, object]) -> str:
     return format_table(result["rows"], REAL_COLUMNS)  # type: ignore[arg-type]
-
-
-def check_out_dir(path: str) -> Path:
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise InputError(f"--out {path} exists and is not a directory")
-    return p

@@ -4,74 +4,83 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import tempfile
 from pathlib import Path
 
-from converter.errors import InputError
-from converter.mjcf.cli import add_timestep_option
+from converter.mjcf.cli import add_out_options, add_timestep_option
+from converter.outdir import OutputFolder
 
 
-def _progress(total: float):
-    from tqdm import tqdm
-
-    bar = tqdm(total=round(total, 6), unit="s sim", bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}]",
-               disable=None, leave=False)
-
-    def update(t: float) -> None:
-        bar.n = min(round(t, 6), bar.total)
-        bar.refresh()
-
-    return update, bar
-
-
-def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: str | Path,
-                 render: bool = True, timestep: float | None = None) -> dict:
-    """Run one scenario headless and write ``trajectory.npz``, ``summary.json`` and end-posture PNGs.
-
-    Without ``model_dir`` the scenario's template is exported to a temporary folder first.
-    ``timestep`` (s) overrides the model's time step for this run.
-    """
-    from converter.mjcf.export import load_index, load_model, write_model_folder
+def load_handle(model_dir: str | Path | None, template: str, timestep: float | None = None):
+    """The :class:`~converter.sim.forward.ModelHandle` of a model folder; without one, ``template``
+    exported to a temporary folder (removed again). ``timestep`` (s, checked) overrides the model's."""
+    from converter.mjcf.export import load_index, load_model, write_model_files
     from converter.mjcf.writer import check_timestep
-    from converter.sim.forward import ModelHandle, simulate, summary
+    from converter.sim.forward import ModelHandle
+
+    if timestep is not None:
+        timestep = check_timestep(timestep, "--timestep")
+    if model_dir is None:
+        from converter.template import build_template
+
+        with tempfile.TemporaryDirectory(prefix="frankmj-model-") as tmp:
+            write_model_files(build_template(template), Path(tmp))
+            handle = ModelHandle(load_model(tmp), load_index(tmp))
+    else:
+        handle = ModelHandle(load_model(model_dir), load_index(model_dir))
+    if timestep is not None:
+        handle.model.opt.timestep = timestep
+    return handle
+
+
+def simulate_into(scenario_path: str | Path, handle, folder: Path, *, render: bool = True, shown: Path | None = None,
+                  model_label: str = "", progress: bool = False) -> dict:
+    """Run a scenario on ``handle`` and write ``trajectory.npz``, ``summary.json`` (and PNGs) into the
+    existing ``folder``; paths in the summary name ``shown`` (where the folder will end up) instead."""
+    from converter.progress import time_bar
+    from converter.sim.forward import simulate, summary
     from converter.sim.render import render_state
     from converter.sim.scenario import compile_program, load_scenario
 
     scenario = load_scenario(scenario_path)
-    if timestep is not None:
-        timestep = check_timestep(timestep, "--timestep")
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out} exists and is not a directory")
-    with tempfile.TemporaryDirectory(prefix="frankmj-model-") as tmp:
-        if model_dir is None:
-            from converter.template import build_template
-
-            folder = write_model_folder(build_template(scenario.template), Path(tmp) / "model")
-        else:
-            folder = Path(model_dir)
-        handle = ModelHandle(load_model(folder), load_index(folder))
-    if timestep is not None:
-        handle.model.opt.timestep = timestep
     program = compile_program(scenario, handle.index, handle.actuator_id, handle.model.nu)
-    update, bar = _progress(scenario.protocol.end)
+    update, close = time_bar(scenario.protocol.end, f"simulate {scenario.name}", progress)
     try:
         traj = simulate(handle, program, progress=update)
     finally:
-        bar.close()
+        close()
     result = summary(handle, traj, program)
-    out.mkdir(parents=True, exist_ok=True)
-    partial = out / "trajectory.part.npz"
-    traj.save(partial)
-    os.replace(partial, out / "trajectory.npz")  # atomic: never a half-written trajectory
+    traj.save(folder / "trajectory.npz")
     if render:
-        result["images"] = [str(p) for p in render_state(handle.model, traj.qpos[-1], out, "end")]
+        images = render_state(handle.model, traj.qpos[-1], folder, "end")
+        result["images"] = [str((shown or folder) / p.name) for p in images]
     result["scenario"] = scenario.name
     result["timestep_s"] = float(handle.model.opt.timestep)
-    result["model"] = str(model_dir) if model_dir else f"template {scenario.template} (exported to a temporary folder)"
-    (out / "summary.json").write_text(json.dumps(result, indent=2), encoding="utf-8")
+    result["model"] = model_label
+    (folder / "summary.json").write_text(json.dumps(result, indent=2), encoding="utf-8")
     return result
+
+
+def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: str | Path | OutputFolder,
+                 render: bool = True, timestep: float | None = None, *, force: bool = False,
+                 progress: bool = False) -> dict:
+    """Run one scenario headless and write ``trajectory.npz``, ``summary.json`` and end-posture PNGs.
+
+    ``out``: the output folder (a path is checked as :class:`~converter.outdir.OutputFolder` of
+    ``simulate``, with ``force``). Without ``model_dir`` the scenario's template is exported to a
+    temporary folder first. ``timestep`` (s) overrides the model's time step for this run.
+    Everything is checked before the simulation starts; nothing is written on error.
+    """
+    from converter.sim.scenario import load_scenario
+
+    scenario = load_scenario(scenario_path)
+    if not isinstance(out, OutputFolder):
+        out = OutputFolder(out, "simulate", inputs=[scenario_path, model_dir], force=force)
+    handle = load_handle(model_dir, scenario.template, timestep)
+    label = str(model_dir) if model_dir else f"template {scenario.template} (exported to a temporary folder)"
+    with out.writing() as staging:
+        return simulate_into(scenario_path, handle, staging, render=render, shown=out.path, model_label=label,
+                             progress=progress)
 
 
 def print_summary(result: dict, out: str | Path) -> None:
@@ -89,7 +98,10 @@ def print_summary(result: dict, out: str | Path) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    result = run_scenario(args.scenario, args.model, args.out, render=not args.no_render, timestep=args.timestep)
+    from converter.progress import wanted
+
+    result = run_scenario(args.scenario, args.model, args.out, render=not args.no_render, timestep=args.timestep,
+                          force=args.force, progress=wanted(args.json))
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -101,7 +113,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="run a scenario file headless (forward dynamics)")
     p.add_argument("scenario", help="scenario TOML, e.g. scenarios/vowel_a.toml")
     p.add_argument("--model", help="model folder written by export-mjcf (default: export the scenario's template)")
-    p.add_argument("--out", required=True, help="output folder")
+    add_out_options(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-render", action="store_true", help="skip the end-posture PNGs")
     add_timestep_option(p, "the simulation's")

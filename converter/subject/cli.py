@@ -7,26 +7,62 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
 
-from converter.mjcf.cli import add_timestep_option
+from converter.mjcf.cli import add_out_options, add_timestep_option
+
+
+def build_subject_command(toml: str | Path, out_arg: str, command: str, *, force: bool = False, writer=None,
+                          settings: str | None = None, simulate: str | None = None, progress: bool = False,
+                          say: Callable[[str], None] = lambda _m: None) -> tuple[object, dict, bool | None]:
+    """What ``build-subject`` (and ``export-mjcf --subject``) do: check every input and the output
+    folder, register, write the folder (with ``--simulate``'s run in ``report/``) in one atomic step.
+
+    Returns the pipeline result, the summary and the simulation's stability (None without one)."""
+    from converter.outdir import OutputFolder
+    from converter.progress import stage_bars
+    from converter.sim.scenario import load_scenario
+    from converter.subject.manifest import load_subject
+    from converter.subject.pipeline import BuildOptions, register_subject, subject_inputs, write_subject_folder
+
+    subject = load_subject(toml)
+    if simulate:
+        load_scenario(simulate)  # a broken scenario fails now, not after the registration
+    out = OutputFolder(out_arg, command, inputs=[*subject_inputs(subject), simulate], force=force)
+    bars, close = stage_bars(progress)
+    try:
+        result = register_subject(subject, BuildOptions(settings=settings, writer=writer), bars)
+    finally:
+        close()
+    stable = None
+    with out.writing() as staging:
+        say(f"writing and compiling the subject model into {out.path}")
+        write_subject_folder(result, staging, writer)
+        summary = result.summary(str(out.path / "model.xml"))
+        if simulate:
+            from converter.sim.cli import load_handle, simulate_into
+
+            say(f"simulating {simulate} on the subject model")
+            run = staging / "report" / Path(simulate).stem
+            run.mkdir()
+            sim = simulate_into(simulate, load_handle(staging, ""), run, render=False,
+                                shown=out.path / "report" / run.name, model_label=str(out.path), progress=progress)
+            stable = bool(sim["stable"])
+            summary["simulation"] = {"scenario": sim.get("scenario"), "stable": stable, "inverted_tets": sim.get("inverted_tets")}
+        (staging / "report" / "summary.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    return result, summary, stable
 
 
 def cmd_build_subject(args: argparse.Namespace) -> int:
     from converter.mjcf.writer import WriterOptions
-    from converter.subject.pipeline import BuildOptions, build_subject
+    from converter.progress import stage_printer, wanted
 
     writer = None if args.timestep is None else WriterOptions(timestep=args.timestep)
-    result, folder = build_subject(args.subject, args.out, BuildOptions(settings=args.settings, writer=writer))
-    summary = result.summary(str(folder / "model.xml"))
-    stable = None
-    if args.simulate:
-        from converter.sim.cli import run_scenario
-
-        sim = run_scenario(args.simulate, folder, folder / "report" / Path(args.simulate).stem, render=False)
-        stable = bool(sim["stable"])
-        summary["simulation"] = {"scenario": sim.get("scenario"), "stable": stable, "inverted_tets": sim.get("inverted_tets")}
-    (folder / "report" / "summary.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    result, summary, stable = build_subject_command(
+        args.subject, args.out, "build-subject", force=args.force, writer=writer, settings=args.settings,
+        simulate=args.simulate, progress=wanted(args.json), say=stage_printer(wanted(args.json)))
+    folder = Path(summary["model"]).parent
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -48,7 +84,7 @@ def cmd_build_subject(args: argparse.Namespace) -> int:
 def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("build-subject", help="register the template to a subject's segmentations and write its MJCF folder")
     p.add_argument("subject", help="subject.toml (organ surfaces or label volumes, units, optional landmarks/alignment)")
-    p.add_argument("--out", required=True, help="output model folder (replaced atomically; nothing is left on error)")
+    add_out_options(p)
     p.add_argument("--settings", choices=("fast", "standard"), help="registration settings (default: the subject's, else standard)")
     p.add_argument("--simulate", metavar="SCENARIO", help="also run a scenario on the subject model (e.g. scenarios/vowel_a.toml)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -29,8 +29,6 @@ described at :class:`Settings`.
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +37,7 @@ import numpy as np
 
 from converter.errors import InputError
 from converter.mjcf.writer import WriterOptions
+from converter.outdir import OutputFolder
 from converter.quality import mesh_quality
 from converter.registration import (
     Component,
@@ -55,7 +54,7 @@ from converter.registration.metrics import surface_distance
 from converter.registration.proximity import TriangleMeshIndex
 from converter.registration.rigid import principal_frame
 from converter.registration.spffd import FfdConfig
-from converter.registration.timing import Timings
+from converter.registration.timing import ProgressFn, Timings, no_progress
 from converter.subject.alignment import (
     Alignment,
     UnitChoice,
@@ -327,6 +326,7 @@ class _Context:
     settings: Settings
     length_scale: float
     pairs: dict[str, Pairs] = field(default_factory=dict)
+    progress: ProgressFn = no_progress
 
 
 def registration_cells(part: PartGeometry) -> dict[str, IntArray] | None:
@@ -488,7 +488,8 @@ def _run_group(group: GroupSpec, ctx: _Context, stop_mm: float) -> tuple[dict[st
     for _ in range(1 + settings.quality_retries):
         cfg = settings.ffd_for(extent, follows, attempt_weight)
         tracker = _Tracker(members, ctx, stop_mm, cfg.max_levels - 1)
-        ffd = transfer(comps, pairs, cfg, monitor=tracker, stop=tracker.stop, start=sub)
+        ffd = transfer(comps, pairs, cfg, monitor=tracker, stop=tracker.stop, start=sub,
+                       progress=lambda stage, done, total: ctx.progress(f"register {group.name}", done, total))
         timings.merge(ffd.timings)
         assert tracker.best is not None
         if best is None or tracker.best[0] < best[0]:
@@ -544,9 +545,12 @@ def _carry(names: list[str], ctx: _Context, positions: dict[str, FloatArray], re
     return out
 
 
-def register_subject(subject: SubjectInput, options: BuildOptions | None = None) -> SubjectResult:
-    """Run the pipeline up to the subject template (no files written)."""
+def register_subject(subject: SubjectInput, options: BuildOptions | None = None,
+                     progress: ProgressFn = no_progress) -> SubjectResult:
+    """Run the pipeline up to the subject template (no files written); ``progress(stage, done, total)``
+    hears of each stage and of the registration iterations of each group."""
     opts = options or BuildOptions()
+    progress("build the template", 0, 1)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     if opts.template is not None:
@@ -557,6 +561,7 @@ def register_subject(subject: SubjectInput, options: BuildOptions | None = None)
         template = build_template(subject.template)
     parts = template_parts(template, tuple(subject.organs))
     timings["template"] = time.perf_counter() - t0
+    progress("build the template", 1, 1)
 
     t0 = time.perf_counter()
     organs = subject.organs
@@ -595,7 +600,7 @@ def register_subject(subject: SubjectInput, options: BuildOptions | None = None)
     groups = resolve_groups(opts.groups or subject.groups or DEFAULT_GROUPS, parts)
     allt = np.concatenate([t.vertices for t in targets.values()])
     ls = float(np.sqrt(np.mean(np.sum((allt - allt.mean(axis=0)) ** 2, axis=1))))
-    ctx = _Context(parts, targets, overlaps, lm, start, settings, ls)
+    ctx = _Context(parts, targets, overlaps, lm, start, settings, ls, progress=progress)
     positions = dict(start)
     group_results = []
     registered: list[str] = []
@@ -618,6 +623,7 @@ def register_subject(subject: SubjectInput, options: BuildOptions | None = None)
                for n, p in parts.items() if p.cells}
 
     t0 = time.perf_counter()
+    progress("transfer muscles, joints and markers", 0, 1)
     exported = {n: positions[n] for n, p in parts.items() if p.kind != "auxiliary"}
     model = transfer_template(template, {n: p for n, p in parts.items() if p.kind != "auxiliary"}, exported, subject.name)
     timings["transfer"] = time.perf_counter() - t0
@@ -625,34 +631,44 @@ def register_subject(subject: SubjectInput, options: BuildOptions | None = None)
                          registration, quality, model, timings, overlaps, flipped, rewound)
 
 
-def build_subject(toml: str | Path, out: str | Path, options: BuildOptions | None = None, report: bool = True) -> tuple[SubjectResult, Path]:
+def subject_inputs(subject: SubjectInput) -> list[Path]:
+    """The files a subject is read from (its toml, the organ files, whatever else the toml names)."""
+    from converter.outdir import toml_file_references
+
+    organs = [Path(o.source.split("#label")[0]) for o in subject.organs.values()]
+    return [subject.path, *organs, *toml_file_references(subject.path)]
+
+
+def write_subject_folder(result: SubjectResult, folder: Path, writer: WriterOptions | None = None,
+                         report: bool = True) -> None:
+    """Write the subject model folder (MJCF files, ``report/``) into the existing empty ``folder``."""
+    from converter.mjcf.export import write_model_files
+
+    t0 = time.perf_counter()
+    write_model_files(result.model, folder, writer)
+    result.timings["export"] = time.perf_counter() - t0
+    if report:
+        from converter.subject.report import write_report
+
+        t0 = time.perf_counter()
+        write_report(result, folder / "report")
+        result.timings["report"] = time.perf_counter() - t0
+
+
+def build_subject(toml: str | Path, out: str | Path | OutputFolder, options: BuildOptions | None = None,
+                  report: bool = True, progress: ProgressFn = no_progress) -> tuple[SubjectResult, Path]:
     """Load ``toml``, run the pipeline and write the model folder ``out`` (MJCF + ``report/``).
 
-    The folder is written next to ``out`` under a temporary name and renamed at the end: on any
-    error nothing is left behind (and an existing ``out`` is untouched)."""
-    out = Path(out).resolve()
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out} exists and is not a directory")
+    ``out`` is written as :class:`~converter.outdir.OutputFolder` (a path: of ``build-subject``),
+    checked before the registration starts: on any error nothing is left behind (and an existing
+    ``out`` is untouched)."""
     t0 = time.perf_counter()
     subject = load_subject(toml)
     t_load = time.perf_counter() - t0
-    result = register_subject(subject, options)
+    if not isinstance(out, OutputFolder):
+        out = OutputFolder(out, "build-subject", inputs=subject_inputs(subject))
+    result = register_subject(subject, options, progress)
     result.timings = {"load": t_load, **result.timings}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.build-", dir=out.parent))
-    try:
-        from converter.mjcf.export import replace_folder, write_model_folder
-
-        t0 = time.perf_counter()
-        folder = write_model_folder(result.model, staging / "model", options.writer if options else None)
-        result.timings["export"] = time.perf_counter() - t0
-        if report:
-            from converter.subject.report import write_report
-
-            t0 = time.perf_counter()
-            write_report(result, folder / "report")
-            result.timings["report"] = time.perf_counter() - t0
-        replace_folder(folder, out)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-    return result, out
+    with out.writing() as staging:
+        write_subject_folder(result, staging, options.writer if options else None, report)
+    return result, out.path

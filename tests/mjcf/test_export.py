@@ -134,17 +134,27 @@ def test_tmj_equality_and_hyoid_spring(jht_folder, jht_template):
 
 
 def test_rewrite_is_atomic(jht_template, tmp_path):
-    out = tmp_path / "model"
-    out.mkdir()
-    (out / "stale.txt").write_text("old")
+    """Rewriting a previous export replaces it atomically, including files only the old export had."""
+    from converter.outdir import MARKER, read_marker
     from converter.template import build_template
 
+    out = tmp_path / "model"
     small = build_template("jaw_hyoid")
     write_model_folder(small, out)
-    assert not (out / "stale.txt").exists() and (out / "model.xml").is_file()
-    assert not any(p.name.startswith(".model.tmp") for p in tmp_path.iterdir())
+    (out / "assets" / "old_part.obj").write_text("frankmj wrote this once")
+    marker = read_marker(out)
+    marker["files"]["assets/old_part.obj"] = list(_stat(out / "assets" / "old_part.obj"))
+    (out / MARKER).write_text(json.dumps(marker))  # as if an earlier export had written it
+    write_model_folder(small, out)
+    assert not (out / "assets" / "old_part.obj").exists() and (out / "model.xml").is_file()
+    assert [p.name for p in tmp_path.iterdir()] == ["model"]  # no staging or old folder left
     meta = json.loads((out / "model.json").read_text())
     assert meta["template"] == "jaw_hyoid" and meta["nu"] == 28
+
+
+def _stat(path):
+    st = path.stat()
+    return st.st_size, st.st_mtime_ns
 
 
 def test_bite_stops_touch_only_their_own_side_and_are_open_at_rest(jht_folder, jht_template):

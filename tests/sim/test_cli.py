@@ -88,10 +88,10 @@ def test_flex_preconditioner_warnings_are_explained_once(capsys):
     """MuJoCo's two warnings for the under-converged M + K seed solve print as one explained line."""
     import mujoco
 
-    from converter.cli import _quiet_mujoco_warnings
+    from converter.mjwarnings import once_handler
 
     before = mujoco.get_mju_user_warning()
-    _quiet_mujoco_warnings()
+    mujoco.set_mju_user_warning(once_handler())
     try:
         warn = mujoco.get_mju_user_warning()
         for _ in range(3):
