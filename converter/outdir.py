@@ -17,6 +17,7 @@ Every command that writes a folder (``export-mjcf``, ``build-subject``, ``simula
   and swapped in with renames at the end; the previous output (with its stale files) goes only once
   the new one is in place. On any error the staging folder and any parent folders created for it
   are removed and the old output is untouched.
+* Caches frankmj itself keeps in a model folder (:data:`CACHE_DIRS`) do not count as added files.
 * Permissions follow the umask (the staging folder is made with mode 0o777 & ~umask).
 
 Errors are :class:`~converter.errors.InputError` (one line, ``frankmj: error: ...`` on the command line).
@@ -39,6 +40,9 @@ from converter import __version__
 from converter.errors import InputError
 
 MARKER = ".frankmj-output.json"
+#: Caches frankmj keeps inside a model folder (e.g. the posture task's targets): not user data, so
+#: they neither make a folder foreign nor survive its replacement.
+CACHE_DIRS = ("envs_cache",)
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +65,8 @@ def inventory(folder: Path) -> FileRecord:
     record: FileRecord = {}
     for root, dirs, files in os.walk(folder):
         base = Path(root)
+        if base == folder:
+            dirs[:] = [d for d in dirs if d not in CACHE_DIRS]
         for name in dirs:
             record[(base / name).relative_to(folder).as_posix()] = []
         for name in files:

@@ -30,7 +30,7 @@ def time_bar(total_s: float, desc: str, enabled: bool) -> tuple[Callable[[float]
     from tqdm import tqdm
 
     bar = tqdm(total=round(total_s, 6), desc=desc, unit="s sim", disable=not enabled, leave=False, file=sys.stderr,
-               bar_format="{desc}: {l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}]")
+               bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}]")
 
     def update(t: float) -> None:
         bar.n = min(round(t, 6), bar.total)

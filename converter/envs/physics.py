@@ -46,25 +46,26 @@ SOURCES = ("auto", "mjb", "xml")
 
 def load_compiled(folder: str | Path, source: str = "auto") -> mujoco.MjModel:
     """The compiled ``MjModel`` of a model folder from ``model.mjb`` or ``model.xml`` (module docstring)."""
-    from converter.mjcf.export import load_binary, load_index, load_model
+    from converter.mjcf.export import fallback_to_xml, load_binary, load_index, load_model
 
     if source not in SOURCES:
         raise InputError(f"model source must be one of {', '.join(SOURCES)}, not {source!r}")
     folder = Path(folder)
     index = load_index(folder)
     mjb = folder / "model.mjb"
-    if source in ("auto", "mjb") and (mjb.is_file() or source == "mjb"):
+    if source == "mjb" and not mjb.is_file():
+        raise InputError(f"{mjb}: missing (model_source 'mjb' needs the folder's compiled model)")
+    if source in ("auto", "mjb") and mjb.is_file():
         model, problem = load_binary(mjb)
         if model is None:  # truncated, empty, or written by another MuJoCo version
             if source == "mjb":
                 raise FormatError(mjb, f"cannot load ({problem})")
-            log.warning("frankmj: warning: %s: %s; compiling model.xml instead", mjb, problem)
         else:
             sizes = (model.nq, model.nv, model.nu)
             if source == "mjb" or sizes == tuple(index.get(k, s) for k, s in zip(("nq", "nv", "nu"), sizes)):
                 return model
-            log.warning("frankmj: warning: %s does not match model.json (nq, nv, nu); compiling model.xml instead", mjb)
-        return load_model(folder, use_binary=False)
+            problem = "its nq, nv, nu differ from model.json"
+        return fallback_to_xml(folder, mjb, problem)
     return load_model(folder)
 
 

@@ -213,12 +213,12 @@ def rollout(cfg: RolloutConfig, show_progress: bool = True, out: OutputFolder | 
     """
     if cfg.episodes < 1 or cfg.workers < 1:
         raise InputError("episodes and workers must be >= 1")
-    os.environ.setdefault("MUJOCO_GL", "egl")  # inherited by the spawned workers
-    t0 = time.perf_counter()
-    env, policy = _make(cfg)  # validates everything here, with a clear error, before spawning
     if out is None:
         out = OutputFolder(cfg.out_dir, "rollout", inputs=[cfg.model_dir, cfg.policy_file,
                                                            cfg.task_kwargs.get("trajectory")], force=force)
+    os.environ.setdefault("MUJOCO_GL", "egl")  # inherited by the spawned workers
+    t0 = time.perf_counter()
+    env, policy = _make(cfg)  # validates everything here, with a clear error, before spawning
     with out.writing() as staging:
         results = _episodes(replace(cfg, out_dir=str(staging)), env, policy, show_progress)
         for r in results:

@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 
 from converter import __version__
-from converter.errors import FormatError, InputError
+from converter.errors import FormatError, FrankmjError, InputError
 from converter.mjcf.writer import ModelIndex, WriterOptions, build_spec
 from converter.outdir import OutputFolder
 from converter.template.model import Template
@@ -191,9 +191,24 @@ def load_model(folder: str | Path, use_binary: bool = True) -> mujoco.MjModel:
             if all(index.get(k) in (None, getattr(model, k)) for k in ("nq", "nv", "nu")):
                 return model
             problem = "its nq, nv, nu differ from model.json"
-        log.warning("frankmj: warning: %s: %s; compiling model.xml instead", binary, problem)
+        return fallback_to_xml(folder, binary, problem)
+    return compile_xml(folder)
+
+
+def compile_xml(folder: str | Path) -> mujoco.MjModel:
+    """``model.xml`` of a folder compiled with the materials of ``model.json`` (:class:`FormatError` if broken)."""
     spec = load_spec(folder)
     return _mujoco_call(Path(folder) / "model.xml", "does not compile", spec.compile)
+
+
+def fallback_to_xml(folder: str | Path, binary: Path, problem: str) -> mujoco.MjModel:
+    """The XML model when ``binary`` is unusable for ``problem``: one warning, or one error if the XML fails too."""
+    try:
+        model = compile_xml(folder)
+    except FrankmjError as exc:
+        raise FormatError(binary, f"{problem}, and no usable model.xml to fall back to: {exc}") from None
+    log.warning("frankmj: warning: %s: %s; compiled model.xml instead", binary, problem)
+    return model
 
 
 def load_binary(path: Path) -> tuple[mujoco.MjModel | None, str]:

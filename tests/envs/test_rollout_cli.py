@@ -75,8 +75,9 @@ def test_rollout_open_loop_and_errors(jaw_hyoid_dir, tmp_path, capsys):
         _run([str(jaw_hyoid_dir), "--task", "posture", "--policy", "open-loop", "--out", str(tmp_path / "x")])
     with pytest.raises(InputError, match="unknown task"):
         _run([str(jaw_hyoid_dir), "--task", "chew", "--out", str(tmp_path / "x")])
+    (tmp_path / "empty").mkdir()
     with pytest.raises(InputError, match="model.json"):
-        _run([str(tmp_path), "--task", "posture", "--out", str(tmp_path / "x")])
+        _run([str(tmp_path / "empty"), "--task", "posture", "--out", str(tmp_path / "x")])
     with pytest.raises(InputError, match="even"):
         _run([str(jaw_hyoid_dir), "--task", "posture", "--out", str(tmp_path / "x"), "--video",
               "--video-size", "65x48"])
