@@ -152,7 +152,7 @@ class OutputFolder:
         from converter.data import library_folders
 
         self._check_place([_absolute(p) for p in [*inputs, *library_folders()] if p is not None])
-        self._foreign = self._check_existing()
+        self._check_existing()
 
     # -- checks ------------------------------------------------------------------------------------
     def _error(self, message: str) -> InputError:
@@ -183,15 +183,14 @@ class OutputFolder:
         if not os.access(ancestor, os.W_OK | os.X_OK):
             raise self._error(f"cannot be created: {ancestor} is not writable")
 
-    def _check_existing(self) -> str | None:
-        """The reason an existing ``path`` is foreign (None: absent, empty, or our own unchanged output)."""
+    def _check_existing(self) -> None:
+        """Refuse an existing non-empty ``path`` that is foreign (unless ``force``)."""
         if not self.path.is_dir() or not any(self.path.iterdir()):
-            return None
+            return
         reason = foreign_reason(self.path, self.command)
         if reason is not None and not self.force:
             raise self._error(f"folder is not empty and {reason}; frankmj replaces only its own unchanged "
                               "output. Choose a new folder, or give --force to move this one aside first")
-        return reason
 
     # -- writing -----------------------------------------------------------------------------------
     @contextlib.contextmanager

@@ -40,23 +40,26 @@ def time_bar(total_s: float, desc: str, enabled: bool) -> tuple[Callable[[float]
 
 
 def stage_bars(enabled: bool, unit: str = "it") -> tuple[Callable[[str, float, float | None], None], Callable[[], None]]:
-    """Bars by stage name: ``progress(stage, done, total)`` (total None: a counter), and ``close()``."""
+    """One bar per stage, a stage at a time: ``progress(stage, done, total)`` (total None: a counter;
+    a new stage name closes the previous bar), and ``close()``."""
     from tqdm import tqdm
 
-    bars: dict[str, tqdm] = {}
+    current: dict[str, tqdm] = {}
+
+    def close() -> None:
+        for b in current.values():
+            b.close()
+        current.clear()
 
     def progress(stage: str, done: float, total: float | None = None) -> None:
-        bar = bars.get(stage)
+        bar = current.get(stage)
         if bar is None:
-            bar = bars[stage] = tqdm(total=total, desc=stage, unit=unit, disable=not enabled, leave=False,
-                                     file=sys.stderr)
+            close()
+            bar = current[stage] = tqdm(total=total, desc=stage, unit=unit, disable=not enabled, leave=False,
+                                        file=sys.stderr)
         if total is not None:
             bar.total = max(bar.total or 0, total)
         bar.n = round(done, 6)
         bar.refresh()
-
-    def close() -> None:
-        for b in bars.values():
-            b.close()
 
     return progress, close

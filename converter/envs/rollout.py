@@ -203,7 +203,7 @@ def _worker_run(i: int) -> dict:
     return run_episode(_WORKER["env"], _WORKER["policy"], cfg.seed + i, cfg.out_dir, i, cfg.video, progress=q.put)
 
 
-def rollout(cfg: RolloutConfig, show_progress: bool = True, out: OutputFolder | None = None,
+def rollout(cfg: RolloutConfig, show_progress: bool = False, out: OutputFolder | None = None,
             force: bool = False) -> dict:
     """Run ``cfg.episodes`` episodes on ``cfg.workers`` processes; writes and returns ``summary.json``.
 

@@ -627,6 +627,7 @@ def register_subject(subject: SubjectInput, options: BuildOptions | None = None,
     exported = {n: positions[n] for n, p in parts.items() if p.kind != "auxiliary"}
     model = transfer_template(template, {n: p for n, p in parts.items() if p.kind != "auxiliary"}, exported, subject.name)
     timings["transfer"] = time.perf_counter() - t0
+    progress("transfer muscles, joints and markers", 1, 1)
     return SubjectResult(subject, template, parts, units, alignment, targets, start, positions, group_results,
                          registration, quality, model, timings, overlaps, flipped, rewound)
 

@@ -396,6 +396,35 @@ def test_progress_only_on_a_terminal_and_never_with_json(monkeypatch, capsys):
     assert "quiet" not in err and "frankmj: registering" in err and "simulate x" in err
 
 
+def test_stage_bars_show_one_stage_at_a_time(monkeypatch):
+    from converter import progress
+
+    opened: list[str] = []
+    closed: list[str] = []
+
+    class Bar:
+        def __init__(self, total=None, desc="", **_kw) -> None:
+            self.total, self.desc, self.n = total, desc, 0
+            opened.append(desc)
+
+        def refresh(self) -> None:
+            pass
+
+        def close(self) -> None:
+            closed.append(self.desc)
+
+    import tqdm
+
+    monkeypatch.setattr(tqdm, "tqdm", Bar)
+    bars, close = progress.stage_bars(True)
+    bars("build the template", 0, 1)
+    bars("build the template", 1, 1)
+    bars("register bones", 3, 36)
+    assert opened == ["build the template", "register bones"] and closed == ["build the template"]
+    close()
+    assert closed == ["build the template", "register bones"]
+
+
 def test_example_rollout_takes_the_model_from_argv_or_env(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "FRANKMJ_MODEL_DIR"}
     env["PYTHONPATH"] = str(ROOT)
