@@ -7,11 +7,16 @@ import json
 import tempfile
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 from converter.mjcf.cli import add_out_options, add_timestep_option
 from converter.outdir import OutputFolder
 
+if TYPE_CHECKING:
+    from converter.sim.forward import ModelHandle
 
-def load_handle(model_dir: str | Path | None, template: str, timestep: float | None = None):
+
+def load_handle(model_dir: str | Path | None, template: str, timestep: float | None = None) -> ModelHandle:
     """The :class:`~converter.sim.forward.ModelHandle` of a model folder; without one, ``template``
     exported to a temporary folder (removed again). ``timestep`` (s, checked) overrides the model's."""
     from converter.mjcf.export import load_index, load_model, write_model_files
@@ -33,7 +38,7 @@ def load_handle(model_dir: str | Path | None, template: str, timestep: float | N
     return handle
 
 
-def simulate_into(scenario_path: str | Path, handle, folder: Path, *, render: bool = True, shown: Path | None = None,
+def simulate_into(scenario_path: str | Path, handle: ModelHandle, folder: Path, *, render: bool = True, shown: Path | None = None,
                   model_label: str = "", progress: bool = False) -> dict:
     """Run a scenario on ``handle`` and write ``trajectory.npz``, ``summary.json`` (and PNGs) into the
     existing ``folder``; paths in the summary name ``shown`` (where the folder will end up) instead."""

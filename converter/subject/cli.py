@@ -9,13 +9,19 @@ import argparse
 import json
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from converter.mjcf.cli import add_out_options, add_timestep_option
 
+if TYPE_CHECKING:
+    from converter.mjcf.writer import WriterOptions
+    from converter.subject.pipeline import SubjectResult
 
-def build_subject_command(toml: str | Path, out_arg: str, command: str, *, force: bool = False, writer=None,
-                          settings: str | None = None, simulate: str | None = None, progress: bool = False,
-                          say: Callable[[str], None] = lambda _m: None) -> tuple[object, dict, bool | None]:
+
+def build_subject_command(toml: str | Path, out_arg: str, command: str, *, force: bool = False,
+                          writer: WriterOptions | None = None, settings: str | None = None,
+                          simulate: str | None = None, progress: bool = False,
+                          say: Callable[[str], None] = lambda _m: None) -> tuple[SubjectResult, dict, bool | None]:
     """What ``build-subject`` (and ``export-mjcf --subject``) do: check every input and the output
     folder, register, write the folder (with ``--simulate``'s run in ``report/``) in one atomic step.
 

@@ -140,6 +140,10 @@ BAD: list[tuple[str, Callable, str]] = [
                                             "--timestep", "1e-5"], "smaller than 0.0001"),
     ("track-out-holds-scenario", lambda p: ["track", _inverse(p), "--model", p.model, "--out", p.scenario.parent,
                                             "--force"], "holds an input"),
+    ("track-broken-model-json", lambda p: ["track", _inverse(p), "--model", _corrupt(p, "model.json", b"{]"), "--out",
+                                           p.root / "o"], "model.json"),
+    ("rollout-missing-trajectory", lambda p: ["rollout", p.model, "--task", "track", "--trajectory", p.root / "no.npz",
+                                              "--out", p.root / "o"], "no.npz"),
     ("bench-registration-foreign-folder", lambda p: ["bench-registration", "synthetic", "--out", _notes(p)],
      "not a frankmj output"),
     ("bench-registration-cwd", lambda p: ["bench-registration", "synthetic", "--out", ".", "--force"], "current directory"),
@@ -209,7 +213,7 @@ def test_bad_subject_input_is_one_line_and_changes_nothing(place, refused, subje
 
 
 def test_bad_input_cases_counted():
-    assert len(BAD) + len(BAD_SUBJECT) == 53
+    assert len(BAD) + len(BAD_SUBJECT) == 55
 
 
 # -- positive behaviour ----------------------------------------------------------------------------
