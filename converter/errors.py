@@ -6,6 +6,7 @@ Every error a user can cause (bad files, missing data, wrong units) is a subclas
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 
@@ -29,3 +30,8 @@ class FormatError(FrankmjError):
 
 class InputError(FrankmjError):
     """User input (a subject folder, a scenario file, a command-line value) is invalid."""
+
+
+def print_warning(message: str) -> None:
+    """One line ``frankmj: warning: ...`` on stderr (input problems frankmj works around)."""
+    print(f"frankmj: warning: {message}".replace("\n", " "), file=sys.stderr)

@@ -5,7 +5,8 @@ read by :func:`converter.sim.scenario.load_scenario`), plus::
 
     [targets]
     source = "forward"        # "forward": run [protocol]/[activations] forward from rest and record
-                              # "file":    targets = "file.npz" (relative to the scenario file)
+                              # "file":    targets = "file.npz" (relative to the scenario file, inside
+                              #            its folder unless allow_outside = true at the file's top)
                               # "palate":  tongue markers rise vertically to the maxilla (§5.2.1)
     targets = "motion.npz"    # for source = "file"
     tongue = { dorsum = 35 }  # or a list of site names; dorsum = N uses targets.dorsum_sites
@@ -57,10 +58,52 @@ from converter.inverse.targets import (
     palate_contact_points,
     ramp,
 )
-from converter.inverse.tracker import TrackingConfig
-from converter.sim.scenario import Scenario, compile_program, load_scenario
+from converter.inverse.tracker import DERIVATIVES, QP_SOLVERS, TrackingConfig
+from converter.schema import Either, FilePath, Flag, Names, Number, Table, Text
+from converter.sim.scenario import MAX_DURATION_S, Scenario, compile_program, load_scenario
+from converter.sparse import FACTOR_BACKENDS
 
 TARGET_SOURCES = ("forward", "file", "palate")
+MARKER_PARTS = ("tongue", "jaw", "hyoid", "markers")
+BIG = 1e9
+"""Upper bound of the weights and scales (the QP is meaningless far beyond)."""
+
+_SECONDS = Number(0.0, MAX_DURATION_S, unit="s")
+_MARKERS = Either((Names(min_items=1), Table({"dorsum": Number(1, 10000, integer=True)}, required=("dorsum",))))
+TARGETS_TABLE = Table({
+    "source": Text(choices=TARGET_SOURCES),
+    "targets": FilePath(suffixes=(".npz",)),
+    **{part: _MARKERS for part in MARKER_PARTS},
+    "weights": Table(values=Number(0.0, BIG), default={}),
+    "rise_start": _SECONDS,
+    "rise_end": _SECONDS,
+    "clearance": Either((Number(0.0, 0.05, unit="m"), Text(choices=("contact",))), default=0.0),
+    "hold": Text(choices=("settled", "initial"), default="settled"),
+})
+TRACKING_TABLE = Table({
+    "controls": Names(min_items=1),
+    "bilateral": Flag(default=False),
+    "wm": Number(0.0, BIG, open_lo=True),
+    "wa": Number(0.0, BIG),
+    "wd": Number(0.0, BIG),
+    "position_gain": Number(0.0, 2.0, open_lo=True),
+    "velocity_scale": Number(0.0, BIG, open_lo=True),
+    "damping_form": Text(choices=("h", "h2")),
+    "solver": Text(choices=QP_SOLVERS),
+    "relinearize": Number(0, 20, integer=True),
+    "derivative": Text(choices=DERIVATIVES),
+    "reuse": Number(1, 10000, integer=True),
+    "reuse_tolerance": Number(0.0, 10.0, open_lo=True, unit="m/s"),
+    "factor_backend": Text(choices=FACTOR_BACKENDS),
+    "presolve": Flag(),
+    "fd_delta": Number(0.0, 1.0, open_lo=True),
+    "threads": Number(1, 1024, integer=True),
+    "track_from": _SECONDS,
+    "end": Number(0.0, MAX_DURATION_S, open_lo=True, unit="s"),
+    "active_threshold": Number(0.0, 1.0),
+})
+INVERSE_TABLES = {"targets": TARGETS_TABLE, "tracking": TRACKING_TABLE}
+"""The inverse-tracking tables of a scenario file (checked by :func:`converter.sim.scenario.load_scenario`)."""
 
 
 @dataclass
@@ -86,61 +129,23 @@ class InverseScenario:
 
 
 def load_inverse_scenario(path: str | Path) -> InverseScenario:
-    """Read and validate an inverse scenario file."""
+    """Read and validate an inverse scenario file (its tables: :data:`INVERSE_TABLES`)."""
     base = load_scenario(path)
-    tg = base.extra.get("targets", {})
-    tr = base.extra.get("tracking", {})
-    if not isinstance(tg, dict) or not isinstance(tr, dict):
-        raise InputError(f"{path}: [targets] and [tracking] must be tables")
-    source = str(tg.get("source", "file" if "targets" in tg else "forward"))
-    if source not in TARGET_SOURCES:
-        raise InputError(f"{path}: [targets] source must be one of {TARGET_SOURCES}, got {source!r}")
-    tfile = None
-    if source == "file":
-        if "targets" not in tg:
-            raise InputError(f"{path}: [targets] source = 'file' needs targets = \"file.npz\"")
-        tfile = (Path(path).parent / str(tg["targets"])).resolve()
-    markers = {k: v for k, v in tg.items() if k in ("tongue", "jaw", "hyoid", "markers")}
+    tg = base.extra.get("targets", TARGETS_TABLE.defaults())
+    tr = base.extra.get("tracking", TRACKING_TABLE.defaults())
+    source = tg.get("source", "file" if "targets" in tg else "forward")
+    if source == "file" and "targets" not in tg:
+        raise InputError(f"{path}: [targets] source = 'file' needs targets = \"file.npz\"")
+    markers = {k: tg[k] for k in MARKER_PARTS if k in tg}
     if source != "file" and not markers:
         raise InputError(f"{path}: [targets] needs markers (tongue = ..., jaw = [...])")
-    allowed = {f.name for f in fields(TrackingConfig)}
-    unknown = set(tr) - allowed - {"controls", "bilateral"}
-    if unknown:
-        raise InputError(f"{path}: unknown [tracking] keys {sorted(unknown)}")
-    kw = {k: v for k, v in tr.items() if k in allowed}
-    try:
-        cfg = TrackingConfig(**kw)
-        for f in ("wm", "wa", "wd", "position_gain", "velocity_scale", "fd_delta", "track_from", "active_threshold",
-                  "reuse_tolerance"):
-            setattr(cfg, f, float(getattr(cfg, f)))
-        cfg.relinearize, cfg.threads, cfg.reuse = int(cfg.relinearize), int(cfg.threads), int(cfg.reuse)
-        cfg.derivative, cfg.factor_backend = str(cfg.derivative), str(cfg.factor_backend)
-        if cfg.end is not None:
-            cfg.end = float(cfg.end)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{path}: bad [tracking] value ({exc})") from None
+    cfg = TrackingConfig(**{f.name: tr[f.name] for f in fields(TrackingConfig) if f.name in tr})
     cfg.validate()
-    controls = tr.get("controls")
-    if controls is not None and (not isinstance(controls, list) or not all(isinstance(c, str) for c in controls)):
-        raise InputError(f"{path}: [tracking] controls must be a list of names")
-    clearance = tg.get("clearance", 0.0)
-    if clearance != "contact":
-        try:
-            clearance = float(clearance)
-        except (TypeError, ValueError):
-            raise InputError(f"{path}: [targets] clearance must be a distance (m) or \"contact\"") from None
-    hold = str(tg.get("hold", "settled"))
-    if hold not in ("settled", "initial"):
-        raise InputError(f"{path}: [targets] hold must be \"settled\" or \"initial\", got {hold!r}")
-    weights = tg.get("weights", {})
-    if not isinstance(weights, dict):
-        raise InputError(f"{path}: [targets] weights must be a table part -> weight")
     return InverseScenario(
-        base=base, source=source, targets_file=tfile, marker_spec=markers,
-        part_weights={str(k): float(v) for k, v in weights.items()}, controls=controls,
-        bilateral=bool(tr.get("bilateral", False)), config=cfg,
-        rise_start=float(tg.get("rise_start", base.protocol.settle)),
-        rise_end=float(tg.get("rise_end", base.protocol.ramp_end)), clearance=clearance, hold=hold,
+        base=base, source=source, targets_file=tg.get("targets") if source == "file" else None, marker_spec=markers,
+        part_weights=tg["weights"], controls=tr.get("controls"), bilateral=tr["bilateral"], config=cfg,
+        rise_start=tg.get("rise_start", base.protocol.settle), rise_end=tg.get("rise_end", base.protocol.ramp_end),
+        clearance=tg["clearance"], hold=tg["hold"],
     )
 
 

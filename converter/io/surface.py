@@ -25,7 +25,7 @@ import numpy as np
 from converter.errors import FormatError
 from converter.io._text import read_lines, split_numbers
 
-__all__ = ["SurfaceMesh", "read_surface"]
+__all__ = ["SurfaceMesh", "read_surface", "validate_triangles"]
 
 
 @dataclass
@@ -95,8 +95,8 @@ def read_surface(path: str | Path) -> SurfaceMesh:
     """Read an OBJ, STL or PLY triangle mesh (file units, vertex order and winding as stored).
 
     Raises:
-        FormatError: unsupported extension, unparsable file, no vertices or no faces, NaN/infinite
-            vertices, or face indices out of range.
+        FormatError: unsupported extension, unparsable file, or what :func:`validate_triangles`
+            refuses (no vertices or no faces, NaN/infinite vertices, face indices out of range).
     """
     p = Path(path)
     ext = p.suffix.lower()
@@ -106,13 +106,26 @@ def read_surface(path: str | Path) -> SurfaceMesh:
         v, f = _read_trimesh(p)
     else:
         raise FormatError(p, f"unsupported surface format {ext!r} (expected .obj, .stl or .ply)")
+    v, f = validate_triangles(v, f, p)
+    return SurfaceMesh(vertices=v, faces=f, source=str(p))
+
+
+def validate_triangles(vertices: np.ndarray, faces: np.ndarray, source: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """``vertices`` (V, 3) float64 and ``faces`` (F, 3) int64 of a triangle mesh read from ``source``,
+    checked: :class:`FormatError` naming ``source`` if it has no vertices or no faces, a NaN or
+    infinite coordinate, or a face index outside 0..V-1 (every reader of triangles shares this)."""
+    try:
+        v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise FormatError(source, f"not a triangle mesh ({exc})") from None
     if len(v) == 0:
-        raise FormatError(p, "mesh has no vertices")
+        raise FormatError(source, "mesh has no vertices")
     if len(f) == 0:
-        raise FormatError(p, "mesh has no faces")
+        raise FormatError(source, "mesh has no faces")
     if not np.isfinite(v).all():
         bad = int(np.argwhere(~np.isfinite(v))[0][0])
-        raise FormatError(p, f"vertex {bad} (0-based) has a NaN or infinite coordinate")
+        raise FormatError(source, f"vertex {bad} (0-based) has a NaN or infinite coordinate")
     if f.min() < 0 or f.max() >= len(v):
-        raise FormatError(p, f"face index out of range 0..{len(v) - 1}")
-    return SurfaceMesh(vertices=v, faces=f, source=str(p))
+        raise FormatError(source, f"face index out of range 0..{len(v) - 1}")
+    return v, f

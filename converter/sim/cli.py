@@ -26,17 +26,19 @@ def _progress(total: float):
 
 
 def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: str | Path,
-                 render: bool = True, timestep: float | None = None) -> dict:
+                 render: bool = True, timestep: float | None = None, any_template: bool = False) -> dict:
     """Run one scenario headless and write ``trajectory.npz``, ``summary.json`` and end-posture PNGs.
 
     Without ``model_dir`` the scenario's template is exported to a temporary folder first.
-    ``timestep`` (s) overrides the model's time step for this run.
+    ``timestep`` (s) overrides the model's time step for this run. A scenario that names its template
+    runs on a model folder of another template only with ``any_template``
+    (:func:`converter.sim.scenario.check_template`).
     """
     from converter.mjcf.export import load_index, load_model, write_model_folder
     from converter.mjcf.writer import check_timestep
     from converter.sim.forward import ModelHandle, simulate, summary
     from converter.sim.render import render_state
-    from converter.sim.scenario import compile_program, load_scenario
+    from converter.sim.scenario import check_template, compile_program, load_scenario
 
     scenario = load_scenario(scenario_path)
     if timestep is not None:
@@ -51,7 +53,9 @@ def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: s
             folder = write_model_folder(build_template(scenario.template), Path(tmp) / "model")
         else:
             folder = Path(model_dir)
-        handle = ModelHandle(load_model(folder), load_index(folder))
+        index = load_index(folder)
+        check_template(scenario, index, folder, any_template)
+        handle = ModelHandle(load_model(folder), index)
     if timestep is not None:
         handle.model.opt.timestep = timestep
     program = compile_program(scenario, handle.index, handle.actuator_id, handle.model.nu)
@@ -89,12 +93,19 @@ def print_summary(result: dict, out: str | Path) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    result = run_scenario(args.scenario, args.model, args.out, render=not args.no_render, timestep=args.timestep)
+    result = run_scenario(args.scenario, args.model, args.out, render=not args.no_render, timestep=args.timestep,
+                          any_template=args.any_template)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
         print_summary(result, args.out)
     return 0 if result["stable"] else 1
+
+
+def add_any_template_option(p: argparse.ArgumentParser) -> None:
+    """``--any-template``: run a scenario on a model folder of another template than it names."""
+    p.add_argument("--any-template", action="store_true",
+                   help="run the scenario even if --model is a model of another template than its [scenario] template")
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -104,5 +115,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-render", action="store_true", help="skip the end-posture PNGs")
+    add_any_template_option(p)
     add_timestep_option(p, "the simulation's")
     p.set_defaults(func=cmd_simulate)

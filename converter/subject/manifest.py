@@ -28,8 +28,17 @@ Layout (paths relative to the toml file unless given with ``library``)::
     reference = ["jaw", "hyoid"]
     source = ["cranium", "maxilla", "jaw", "hyoid"]
 
-Every problem raises :class:`~converter.errors.InputError` with a one-line message that names the
-file and the problem. Coordinates stay in the file's units here; :mod:`.alignment` converts them.
+The file is checked against :data:`SCHEMA` (:mod:`converter.schema`): unknown tables and keys are
+errors (with a "did you mean"), every value is type- and range-checked. File paths are resolved
+(symlinks included) relative to the toml's folder and must stay inside it, unless the file starts
+with ``allow_outside = true`` (before any table). Surfaces are repaired where a registration can use
+them (:mod:`.repair`: duplicate vertices merged, degenerate and duplicated triangles removed, tiny
+islands dropped, non-manifold edges split); what was repaired is kept as notes and a ``complete``
+organ with holes or several components gets a warning (both go into the subject report).
+
+Every problem raises :class:`~converter.errors.InputError` (or, for a malformed mesh file,
+:class:`~converter.errors.FormatError`) with a one-line message that names the file and the
+problem. Coordinates stay in the file's units here; :mod:`.alignment` converts them.
 """
 
 from __future__ import annotations
@@ -39,8 +48,11 @@ from pathlib import Path
 
 import numpy as np
 
-from converter.config import read_toml
+from converter.config import read_checked
 from converter.errors import FrankmjError, InputError
+from converter.schema import Either, FilePath, Flag, Matrix, Names, Number, Table, TableArray, Text
+from converter.subject.repair import repair_surface
+from converter.template.frank import COMPONENTS, PRESETS
 
 FloatArray = np.ndarray
 IntArray = np.ndarray
@@ -59,6 +71,35 @@ SETTINGS = ("fast", "standard")
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".vtk", ".vtu")
 LABEL_SUFFIXES = (".nii", ".nii.gz")
 
+ORGAN_TABLE = Table({
+    "surface": FilePath(suffixes=MESH_SUFFIXES),
+    "library": Text(),
+    "labels": FilePath(suffixes=LABEL_SUFFIXES),
+    "label": Number(0, 2**31 - 1, integer=True),
+    "geometry": Text(choices=GEOMETRY, default="complete"),
+    "overlap_mm": Number(0.0, 50.0, open_lo=True, unit="mm"),
+}, exclusive=(("surface", "library", "labels"),))
+SUBJECT_TABLE = Table({
+    "name": Text(max_length=200),
+    "units": Text(choices=("auto", *UNITS), default="auto"),
+    "template": Either((Text(choices=tuple(PRESETS)), Names(choices=COMPONENTS, min_items=1)), default="jaw_hyoid_tongue"),
+})
+REGISTRATION_TABLE = Table({
+    "settings": Text(choices=SETTINGS, default="standard"),
+    "groups": TableArray(Table({"name": Text(max_length=200), "reference": Names(choices=FRANK_ORGANS, default=[]),
+                                "source": Names(choices=FRANK_ORGANS, default=[])})),
+})
+SCHEMA = Table({
+    "allow_outside": Flag(default=False),
+    "subject": SUBJECT_TABLE,
+    "organs": Table(values=ORGAN_TABLE, key_choices=FRANK_ORGANS, key_noun="organ",
+                    refused={p: f"organ '{p}' is not modelled by the FRANK template yet" for p in PLANNED_ORGANS}),
+    "landmarks": Table({"file": FilePath()}, required=("file",)),
+    "alignment": Table({"matrix": Either((Matrix(4, 4), FilePath()))}, required=("matrix",)),
+    "registration": REGISTRATION_TABLE,
+}, outside_key="allow_outside")
+"""What a ``subject.toml`` may hold (:mod:`converter.schema`)."""
+
 
 @dataclass(frozen=True)
 class OrganInput:
@@ -71,6 +112,8 @@ class OrganInput:
     geometry: str
     source: str
     overlap_mm: float | None = None
+    repairs: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -116,16 +159,6 @@ def _err(path: Path | str, message: str) -> InputError:
     return InputError(f"{path}: {message}")
 
 
-def _resolve(base: Path, table: dict, key: str, where: str, toml: Path) -> Path:
-    value = table.get(key)
-    if not isinstance(value, str) or not value:
-        raise _err(toml, f"{where}: '{key}' must be a non-empty string")
-    p = (base / value).expanduser()
-    if not p.is_file():
-        raise _err(toml, f"{where}: file {p} not found")
-    return p.resolve()
-
-
 def _library(value: object, where: str, toml: Path) -> Path:
     from converter.data import fetch
 
@@ -135,34 +168,6 @@ def _library(value: object, where: str, toml: Path) -> Path:
         return fetch(value)
     except FrankmjError as exc:
         raise _err(toml, f"{where}: library file {value}: {exc}") from None
-
-
-def check_surface(vertices: FloatArray, faces: IntArray, source: str) -> tuple[FloatArray, IntArray]:
-    """Validate a triangle mesh; drop faces with a repeated vertex. Raises on empty, NaN/infinite
-    or non-manifold meshes (an edge shared by more than two triangles)."""
-    v = np.asarray(vertices, dtype=float).reshape(-1, 3)
-    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    if len(v) == 0 or len(f) == 0:
-        raise _err(source, "empty mesh (no vertices or no triangles)")
-    if not np.isfinite(v).all():
-        bad = int(np.argwhere(~np.isfinite(v))[0][0])
-        raise _err(source, f"vertex {bad} (0-based) has a NaN or infinite coordinate")
-    if f.min() < 0 or f.max() >= len(v):
-        raise _err(source, f"triangle vertex index outside 0..{len(v) - 1}")
-    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
-    if len(f) == 0:
-        raise _err(source, "empty mesh (every triangle is degenerate)")
-    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
-    over = int(np.sum(counts > 2))
-    if over:
-        raise _err(source, f"non-manifold mesh: {over} edges are shared by more than two triangles")
-    used, inv = np.unique(f, return_inverse=True)
-    v, f = v[used], inv.reshape(f.shape)  # drop unreferenced vertices
-    extent = float(np.ptp(v, axis=0).max())
-    if extent <= 0:
-        raise _err(source, "degenerate mesh (all vertices coincide)")
-    return v, f
 
 
 def read_mesh_file(path: Path) -> tuple[FloatArray, IntArray]:
@@ -234,51 +239,34 @@ def label_surface(path: Path, label: int) -> tuple[FloatArray, IntArray]:
 # parsing
 
 
-def _organ(name: str, table: object, base: Path, toml: Path) -> OrganInput:
+def _organ(name: str, table: dict, toml: Path) -> OrganInput:
     where = f"[organs.{name}]"
-    if name in PLANNED_ORGANS:
-        raise _err(toml, f"{where}: organ '{name}' is not modelled by the FRANK template yet")
-    if name not in FRANK_ORGANS:
-        raise _err(toml, f"{where}: unknown organ '{name}' (known: {', '.join(FRANK_ORGANS)})")
-    if not isinstance(table, dict):
-        raise _err(toml, f"{where} must be a table")
-    unknown = set(table) - {"surface", "library", "labels", "label", "geometry", "overlap_mm"}
-    if unknown:
-        raise _err(toml, f"{where}: unknown keys {sorted(unknown)}")
-    geometry = table.get("geometry", "complete")
-    if geometry not in GEOMETRY:
-        raise _err(toml, f"{where}: geometry must be 'complete' or 'partial', got {geometry!r}")
-    overlap = table.get("overlap_mm")
-    if overlap is not None and (isinstance(overlap, bool) or not isinstance(overlap, (int, float)) or not 0 < overlap <= 50):
-        raise _err(toml, f"{where}: overlap_mm must be a number of millimetres in (0, 50], got {overlap!r}")
-    if overlap is not None and geometry != "partial":
+    geometry = table["geometry"]
+    if "overlap_mm" in table and geometry != "partial":
         raise _err(toml, f"{where}: overlap_mm applies to geometry = \"partial\" only")
-    given = [k for k in ("surface", "library", "labels") if k in table]
-    if len(given) != 1:
-        raise _err(toml, f"{where}: give exactly one of 'surface', 'library' or 'labels' (got {given or 'none'})")
     if "labels" in table:
-        path = _resolve(base, table, "labels", where, toml)
-        label = table.get("label")
-        if not isinstance(label, int) or isinstance(label, bool):
+        if "label" not in table:
             raise _err(toml, f"{where}: 'labels' needs an integer 'label'")
-        if not path.name.lower().endswith(LABEL_SUFFIXES):
-            raise _err(path, "label volumes must be NIfTI (.nii or .nii.gz)")
-        v, f = label_surface(path, label)
-        source = f"{path}#label{label}"
+        path = table["labels"]
+        v, f = label_surface(path, table["label"])
+        source = f"{path}#label{table['label']}"
     else:
-        path = _resolve(base, table, "surface", where, toml) if "surface" in table else _library(table["library"], where, toml)
+        if "label" in table:
+            raise _err(toml, f"{where}: 'label' applies to 'labels' only")
+        path = table["surface"] if "surface" in table else _library(table["library"], where, toml)
         v, f = read_mesh_file(path)
         source = str(path)
-    v, f = check_surface(v, f, source)
-    return OrganInput(name, v, f, geometry, source, None if overlap is None else float(overlap))
+    fixed = repair_surface(v, f, source, name, complete=geometry == "complete")
+    return OrganInput(name, fixed.vertices, fixed.faces, geometry, source, table.get("overlap_mm"), fixed.notes, fixed.warnings)
 
 
-def _landmarks(table: object, base: Path, toml: Path) -> list[LandmarkPair]:
-    if not isinstance(table, dict):
-        raise _err(toml, "[landmarks] must be a table")
-    path = _resolve(base, table, "file", "[landmarks]", toml)
+def _landmarks(path: Path) -> list[LandmarkPair]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _err(path, f"cannot read the landmarks file ({exc})") from None
     out: list[LandmarkPair] = []
-    for lineno, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+    for lineno, line in enumerate(text.splitlines(), start=1):
         s = line.split("#", 1)[0].strip()
         if not s:
             continue
@@ -299,19 +287,16 @@ def _landmarks(table: object, base: Path, toml: Path) -> list[LandmarkPair]:
     return out
 
 
-def _matrix(table: object, base: Path, toml: Path) -> FloatArray:
-    if not isinstance(table, dict):
-        raise _err(toml, "[alignment] must be a table")
-    if isinstance(table.get("matrix"), list):
-        m = np.asarray(table["matrix"], dtype=float)
+def _matrix(value: list | Path, toml: Path) -> FloatArray:
+    if isinstance(value, list):
+        m = np.asarray(value, dtype=float)
         source: Path | str = toml
     else:
-        path = _resolve(base, table, "matrix", "[alignment]", toml)
         try:
-            m = np.loadtxt(path, ndmin=2)
-        except ValueError as exc:
-            raise _err(path, f"cannot parse the 4x4 matrix: {exc}") from None
-        source = path
+            m = np.loadtxt(value, ndmin=2)
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise _err(value, f"cannot parse the 4x4 matrix: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        source = value
     if m.shape != (4, 4) or not np.isfinite(m).all():
         raise _err(source, f"alignment matrix must be a finite 4x4, got shape {m.shape}")
     lin = m[:3, :3]
@@ -321,59 +306,33 @@ def _matrix(table: object, base: Path, toml: Path) -> FloatArray:
     return m
 
 
-def _groups(raw: object, toml: Path) -> tuple[GroupSpec, ...]:
-    if not isinstance(raw, list) or not raw:
-        raise _err(toml, "[[registration.groups]] must be a non-empty array of tables")
+def _groups(raw: list[dict], toml: Path) -> tuple[GroupSpec, ...]:
     out = []
     seen: dict[str, str] = {}
     for i, g in enumerate(raw):
-        if not isinstance(g, dict):
-            raise _err(toml, f"registration group {i} must be a table")
-        name = str(g.get("name", f"group{i}"))
-        ref = tuple(g.get("reference", ()))
-        src = tuple(g.get("source", ()))
-        for part in (*ref, *src):
-            if part not in FRANK_ORGANS:
-                raise _err(toml, f"registration group '{name}': unknown part '{part}'")
-        for part in src:
+        name = g.get("name", f"group{i}")
+        for part in g["source"]:
             if part in seen:
                 raise _err(toml, f"registration group '{name}': part '{part}' is already deformed by group '{seen[part]}'")
             seen[part] = name
-        out.append(GroupSpec(name, ref, src))
+        out.append(GroupSpec(name, tuple(g["reference"]), tuple(g["source"])))
     return tuple(out)
 
 
 def load_subject(path: str | Path) -> SubjectInput:
-    """Parse and validate a ``subject.toml`` (organ meshes are read and checked here)."""
+    """Parse and validate a ``subject.toml`` (:data:`SCHEMA`; organ meshes are read and repaired here)."""
     toml = Path(path)
-    data = read_toml(toml, "subject")
-    base = toml.resolve().parent
-    unknown = set(data) - {"subject", "organs", "landmarks", "alignment", "registration"}
-    if unknown:
-        raise _err(toml, f"unknown sections {sorted(unknown)}")
-    subj = data.get("subject", {})
-    if not isinstance(subj, dict):
-        raise _err(toml, "[subject] must be a table")
-    name = str(subj.get("name", base.name))
-    units = subj.get("units", "auto")
-    if units != "auto" and units not in UNITS:
-        raise _err(toml, f"[subject] units must be one of m, cm, mm, auto; got {units!r}")
-    template = subj.get("template", "jaw_hyoid_tongue")
-    if isinstance(template, list):
-        template = tuple(str(t) for t in template)
-    elif not isinstance(template, str):
-        raise _err(toml, "[subject] template must be a preset name or a list of components")
+    data = read_checked(toml, "subject", SCHEMA)
+    subj = data.get("subject", SUBJECT_TABLE.defaults())
+    template = subj["template"]
     organs_raw = data.get("organs")
-    if not isinstance(organs_raw, dict) or not organs_raw:
+    if not organs_raw:
         raise _err(toml, "no [organs.<name>] tables: a subject needs at least one segmented organ")
-    organs = {n: _organ(n, t, base, toml) for n, t in organs_raw.items()}
-    landmarks = _landmarks(data["landmarks"], base, toml) if "landmarks" in data else []
-    alignment = _matrix(data["alignment"], base, toml) if "alignment" in data else None
-    reg = data.get("registration", {})
-    if not isinstance(reg, dict):
-        raise _err(toml, "[registration] must be a table")
-    settings = reg.get("settings", "standard")
-    if settings not in SETTINGS:
-        raise _err(toml, f"[registration] settings must be one of {SETTINGS}, got {settings!r}")
+    organs = {n: _organ(n, t, toml) for n, t in organs_raw.items()}
+    landmarks = _landmarks(data["landmarks"]["file"]) if "landmarks" in data else []
+    alignment = _matrix(data["alignment"]["matrix"], toml) if "alignment" in data else None
+    reg = data.get("registration", REGISTRATION_TABLE.defaults())
     groups = _groups(reg["groups"], toml) if "groups" in reg else None
-    return SubjectInput(name, toml.resolve(), units, template, organs, landmarks, alignment, settings, groups)
+    return SubjectInput(subj.get("name", toml.resolve().parent.name), toml.resolve(), subj["units"],
+                        tuple(template) if isinstance(template, list) else template, organs, landmarks, alignment,
+                        reg["settings"], groups)

@@ -32,12 +32,13 @@ from __future__ import annotations
 import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from converter.errors import InputError
+from converter.errors import InputError, print_warning
 from converter.mjcf.writer import WriterOptions
 from converter.quality import mesh_quality
 from converter.registration import (
@@ -163,13 +164,16 @@ within a minute on two cores; ``fast`` is coarser and shorter (tests, previews).
 class BuildOptions:
     """``settings`` overrides the subject's preset; ``template`` a prebuilt template (tests);
     ``groups`` overrides the subgroups; ``stop_mm`` the early-stop mean distance (mm); ``writer``
-    the MJCF writer's options."""
+    the MJCF writer's options; ``warn`` receives each input warning (one line, e.g. a complete organ
+    with holes) as soon as the subject is loaded (default: a ``frankmj: warning:`` line on stderr;
+    None: silent; they are in the report either way)."""
 
     settings: str | None = None
     template: Template | None = None
     groups: tuple[GroupSpec, ...] | None = None
     stop_mm: float | None = None
     writer: WriterOptions | None = None  # MJCF writer options (time step, ...); None = the defaults
+    warn: Callable[[str], None] | None = print_warning
 
 
 @dataclass
@@ -229,6 +233,7 @@ class SubjectResult:
                           "candidates": a.candidates, "given": a.given, "per_organ_mm": a.per_organ_mm, "matrix": np.round(a.matrix(), 9).tolist()},
             "targets": {n: {"flipped_components": self.flipped.get(n, 0), "faces_rewound": self.rewound.get(n, 0),
                             **({"overlap": self.overlaps[n].summary()} if n in self.overlaps else {})} for n in self.targets},
+            "inputs": input_notes(self.subject),
             "registration": self.registration,
             "quality": {n: q["subject"] for n, q in self.quality.items()},
             "quality_template": {n: q["template"] for n, q in self.quality.items()},
@@ -237,6 +242,17 @@ class SubjectResult:
             "wall_s": float(sum(self.timings.values())),
             "model": model_path,
         }
+
+
+def input_notes(subject: SubjectInput) -> dict[str, dict[str, object]]:
+    """Per organ: its source file, geometry, the repairs made to its surface and the warnings."""
+    return {n: {"source": o.source, "geometry": o.geometry, "repairs": list(o.repairs), "warnings": list(o.warnings)}
+            for n, o in subject.organs.items()}
+
+
+def input_warnings(subject: SubjectInput) -> list[str]:
+    """The input warnings of a subject, one line each, naming the file."""
+    return [f"{o.source}: {w}" for o in subject.organs.values() for w in o.warnings]
 
 
 def resolve_groups(groups: tuple[GroupSpec, ...], parts: dict[str, PartGeometry]) -> list[GroupSpec]:
@@ -636,6 +652,9 @@ def build_subject(toml: str | Path, out: str | Path, options: BuildOptions | Non
     t0 = time.perf_counter()
     subject = load_subject(toml)
     t_load = time.perf_counter() - t0
+    warn = (options or BuildOptions()).warn
+    for line in input_warnings(subject) if warn is not None else ():
+        warn(line)
     result = register_subject(subject, options)
     result.timings = {"load": t_load, **result.timings}
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,6 +1,7 @@
 """The subject report (``DIR/report/``): thesis Table 3.5 (registration error per reference
 component; partial organs over their overlap, with the all-vertex distance beside it) and Table 3.6
-(FE mesh quality per soft part, template vs subject) as CSV and Markdown, ``summary.json``, and PNG
+(FE mesh quality per soft part, template vs subject) as CSV and Markdown, ``inputs.md`` (the subject
+surfaces: what was repaired in each, and the warnings), ``summary.json`` (``inputs``: the same), and PNG
 overlays of the subject surfaces (black; the overlap of a partial organ solid, the rest grey) on the
 registered parts (colours) in the mid-sagittal, axial and coronal planes through the subject's centre.
 
@@ -133,6 +134,22 @@ def plot_overlays(result: SubjectResult, folder: Path) -> list[Path]:
     return out
 
 
+def inputs_markdown(result: SubjectResult) -> str:
+    """``inputs.md``: per organ its source, geometry, repairs and warnings."""
+    from converter.subject.pipeline import input_notes
+
+    lines = [f"# Input surfaces of {result.subject.name}", ""]
+    for name, info in input_notes(result.subject).items():
+        lines.append(f"## {name} ({info['geometry']})")
+        lines.append(f"source: `{info['source']}`")
+        lines.append("")
+        repairs, warnings = info["repairs"], info["warnings"]
+        lines += [f"- repaired: {r}" for r in repairs] or ["- no repair needed"]  # type: ignore[union-attr]
+        lines += [f"- **warning**: {w}" for w in warnings]  # type: ignore[union-attr]
+        lines.append("")
+    return "\n".join(lines)
+
+
 def write_report(result: SubjectResult, folder: Path, model_path: str | None = None, plots: bool = True) -> dict[str, object]:
     """Write the report folder; returns the summary dict (also written as ``summary.json``)."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -140,6 +157,7 @@ def write_report(result: SubjectResult, folder: Path, model_path: str | None = N
                 f"Registration error of {result.subject.name} (thesis Table 3.5), mm", table_35_notes(result))
     write_table(folder, "table_3_6_quality", table_36(result), TABLE_36,
                 f"FE mesh quality of {result.subject.name} vs the template (thesis Table 3.6)")
+    (folder / "inputs.md").write_text(inputs_markdown(result), encoding="utf-8")
     if plots:
         plot_overlays(result, folder)
     summary = result.summary(model_path)

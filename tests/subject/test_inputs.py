@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from converter.errors import InputError
-from converter.subject.manifest import check_surface, load_subject
+from converter.subject.manifest import load_subject
+from converter.subject.repair import repair_surface
 
 FIXTURES = Path(__file__).parent / "fixtures"
 
@@ -68,12 +69,15 @@ def test_nan_mesh(tmp_path):
     _one_line_error(_toml(tmp_path, '[organs.jaw]\nsurface = "a.obj"\n'), "a.obj", "NaN")
 
 
-def test_non_manifold_mesh(tmp_path):
+def test_non_manifold_mesh_is_split_and_noted(tmp_path):
     v, f = _cube(0.05)
-    v = np.vstack([v, [[0.5, -0.5, 0.0]]])
+    v = np.vstack([v, [[0.025, -0.05, 0.0]]])
     f = np.vstack([f, [[0, 1, 8]]])  # a fin on edge 0-1: shared by three triangles
     _obj(tmp_path / "a.obj", v, f)
-    _one_line_error(_toml(tmp_path, '[organs.jaw]\nsurface = "a.obj"\n'), "a.obj", "non-manifold")
+    jaw = load_subject(_toml(tmp_path, '[organs.jaw]\nsurface = "a.obj"\n')).organs["jaw"]
+    assert any("split 1 edges shared by more than two triangles" in n for n in jaw.repairs), jaw.repairs
+    assert len(jaw.faces) == 13  # nothing removed: the fin is its own sheet now
+    assert any("boundary edges" in w for w in jaw.warnings)  # a complete jaw with an open fin
 
 
 def test_bad_units_and_geometry_keys(tmp_path):
@@ -117,8 +121,9 @@ def test_vtu_volume_boundary(tmp_path):
 
 def test_degenerate_faces_dropped():
     v, f = _cube(1.0)
-    v2, f2 = check_surface(v, np.vstack([f, [[0, 0, 1]]]), "x")
-    assert len(f2) == 12 and len(v2) == 8
+    fixed = repair_surface(v, np.vstack([f, [[0, 0, 1]]]), "x", complete=True)
+    assert len(fixed.faces) == 12 and len(fixed.vertices) == 8
+    assert fixed.notes == ("removed 1 degenerate (zero-area) triangles",) and fixed.warnings == ()
 
 
 def test_fixtures_parse(artisynth_dir):
@@ -144,17 +149,16 @@ def test_inconsistent_units(tmp_path, jaw_hyoid_parts):
     assert detect_units("auto", {"hyoid": s.organs["hyoid"]}, jaw_hyoid_parts).unit == "mm"
 
 
-@pytest.mark.parametrize("case", ["unknown_organ", "missing_file", "non_manifold"])
+@pytest.mark.parametrize("case", ["unknown_organ", "missing_file", "nan"])
 def test_cli_bad_input_leaves_nothing(tmp_path, capsys, case):
     from converter.cli import main
 
     v, f = _cube(0.05)
-    if case == "non_manifold":
-        v = np.vstack([v, [[0.5, -0.5, 0.0]]])
-        f = np.vstack([f, [[0, 1, 8]]])
+    if case == "nan":
+        v[2, 0] = np.nan
     _obj(tmp_path / "a.obj", v, f)
     body = {"unknown_organ": '[organs.spleen]\nsurface = "a.obj"\n', "missing_file": '[organs.jaw]\nsurface = "b.obj"\n',
-            "non_manifold": '[organs.jaw]\nsurface = "a.obj"\n'}[case]
+            "nan": '[organs.jaw]\nsurface = "a.obj"\n'}[case]
     toml = _toml(tmp_path, body)
     out = tmp_path / "out"
     rc = main(["build-subject", str(toml), "--out", str(out), "--json"])

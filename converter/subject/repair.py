@@ -1,0 +1,171 @@
+"""Repair of segmented surfaces: what a registration can use is kept, and what was changed is said.
+
+Segmentation tools export surfaces that are rarely clean 2-manifolds: duplicated vertices (one copy
+per triangle), zero-area and duplicated triangles, fins and sheets glued along edges (an edge shared
+by more than two triangles, e.g. marching cubes where two voxel regions touch along an edge), loose
+islands of a few voxels, holes. :func:`repair_surface` (with trimesh's functions):
+
+1. merges duplicate vertices (``Trimesh.merge_vertices``: equal to 8 decimals);
+2. removes degenerate triangles (``nondegenerate_faces``) and duplicated ones (``unique_faces``);
+3. drops islands (connected components) under :data:`ISLAND_AREA` of the total area;
+4. splits the edges shared by more than two triangles: the sheets meeting there (components
+   connected through two-triangle edges, ``face_adjacency``) get their own vertices; a triangle
+   that still makes an edge non-manifold within one sheet is removed;
+5. drops unreferenced vertices.
+
+Each step that changed something leaves a note. An organ declared ``complete`` that has boundary
+edges (holes) or several components after step 3 gets a *warning*: the registration treats its
+surface as closed, so a hole or a second piece biases the alignment and the distances.
+Refused (:class:`~converter.errors.FormatError` naming the file): empty meshes, NaN/infinite
+coordinates, bad indices (:func:`converter.io.surface.validate_triangles`), and a mesh with nothing
+left after the repair or all of whose vertices coincide.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from converter.errors import FormatError
+from converter.io.surface import validate_triangles
+
+FloatArray = np.ndarray
+IntArray = np.ndarray
+
+ISLAND_AREA = 0.01
+"""Connected components with less than this fraction of the surface's area are dropped."""
+
+
+@dataclass(frozen=True)
+class RepairedSurface:
+    """A usable triangle mesh (``vertices`` in file units, ``faces``), the ``notes`` on what was
+    repaired and the ``warnings`` about what could not be (one line each)."""
+
+    vertices: FloatArray
+    faces: IntArray
+    notes: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
+
+
+def edge_counts(faces: IntArray) -> tuple[IntArray, IntArray, IntArray]:
+    """(unique sorted edges (E, 2), triangles per edge (E,), edge of each face side (3F,))."""
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    unique, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    return unique, counts, inverse.ravel()
+
+
+def face_components(n_vertices: int, faces: IntArray) -> IntArray:
+    """Component label of each face (faces sharing a vertex are connected)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.arange(len(faces)).repeat(3)
+    graph = coo_matrix((np.ones(len(f)), (f, faces.ravel() + len(faces))), shape=(len(faces) + n_vertices,) * 2)
+    _, labels = connected_components(graph, directed=False)
+    return np.unique(labels[: len(faces)], return_inverse=True)[1].ravel()
+
+
+def triangle_areas(vertices: FloatArray, faces: IntArray) -> FloatArray:
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+def _clean(vertices: FloatArray, faces: IntArray) -> tuple[FloatArray, IntArray, list[str]]:
+    """Steps 1-2: merged vertices, degenerate and duplicated triangles removed."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(vertices, faces, process=False, validate=False)
+    notes = []
+    before = len(np.unique(mesh.faces))
+    mesh.merge_vertices()
+    merged = before - len(np.unique(mesh.faces))
+    if merged:
+        notes.append(f"merged {merged} duplicate vertices")
+    for what, keep in (("degenerate (zero-area)", mesh.nondegenerate_faces), ("duplicated", mesh.unique_faces)):
+        mask = keep()
+        if not mask.all():
+            notes.append(f"removed {int((~mask).sum())} {what} triangles")
+            mesh.update_faces(mask)
+    return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64), notes
+
+
+def _drop_islands(vertices: FloatArray, faces: IntArray) -> tuple[IntArray, IntArray, list[str]]:
+    """Step 3: faces without the tiny islands, the areas (fractions) of the components kept."""
+    labels = face_components(len(vertices), faces)
+    area = np.bincount(labels, weights=triangle_areas(vertices, faces))
+    total = area.sum()
+    fraction = area / total if total > 0 else np.full(len(area), 1.0 / len(area))
+    small = fraction < ISLAND_AREA
+    notes = []
+    if small.any() and not small.all():
+        notes.append(f"dropped {int(small.sum())} islands under {ISLAND_AREA:.0%} of the area "
+                     f"({fraction[small].sum():.2%} of it, {int(small[labels].sum())} triangles)")
+        faces = faces[~small[labels]]
+        fraction = fraction[~small]
+    return faces, np.sort(fraction)[::-1], notes
+
+
+def _split_non_manifold(vertices: FloatArray, faces: IntArray) -> tuple[FloatArray, IntArray, list[str]]:
+    """Step 4: each sheet (faces connected through two-triangle edges) gets its own vertices."""
+    import trimesh
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    _, counts, _ = edge_counts(faces)
+    over = int((counts > 2).sum())
+    if not over:
+        return vertices, faces, []
+    adjacency = trimesh.Trimesh(vertices, faces, process=False, validate=False).face_adjacency
+    graph = coo_matrix((np.ones(len(adjacency)), (adjacency[:, 0], adjacency[:, 1])), shape=(len(faces),) * 2)
+    _, sheet = connected_components(graph, directed=False)
+    key = sheet[:, None].astype(np.int64) * len(vertices) + faces
+    unique, inverse = np.unique(key.ravel(), return_inverse=True)
+    vertices, faces = vertices[unique % len(vertices)], inverse.reshape(faces.shape)
+    notes = [f"split {over} edges shared by more than two triangles (the sheets meeting there get their own vertices)"]
+    keep = _within_two(faces)
+    if not keep.all():
+        notes.append(f"removed {int((~keep).sum())} triangles that made an edge non-manifold within one sheet")
+        faces = faces[keep]
+    return vertices, faces, notes
+
+
+def _within_two(faces: IntArray) -> np.ndarray:
+    """Faces to keep so that no edge has more than two: on each over-full edge the first two."""
+    _, counts, side = edge_counts(faces)
+    order = np.argsort(side, kind="stable")
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.empty(len(side), np.int64)
+    rank[order] = np.arange(len(side)) - start[side[order]]
+    return ~(rank >= 2).reshape(3, -1).any(axis=0)
+
+
+def repair_surface(vertices: FloatArray, faces: IntArray, source: str, name: str = "surface",
+                   complete: bool = False) -> RepairedSurface:
+    """The usable part of a segmented surface (see the module docstring); ``complete``: the organ is
+    declared complete, so holes and several components are warned about."""
+    v, f = validate_triangles(vertices, faces, source)
+    v, f, notes = _clean(v, f)
+    if len(f) == 0:
+        raise FormatError(source, "empty mesh after repair (every triangle is degenerate)")
+    f, fractions, island_notes = _drop_islands(v, f)
+    notes += island_notes
+    warnings = []
+    _, counts, _ = edge_counts(f)
+    holes = int((counts == 1).sum())
+    if complete and holes:
+        warnings.append(f"{name} is declared complete but its surface has {holes} boundary edges (holes): "
+                        "fill them or declare it geometry = \"partial\"")
+    if complete and len(fractions) > 1:
+        parts = ", ".join(f"{x:.0%}" for x in fractions[:5])
+        warnings.append(f"{name} is declared complete but its surface has {len(fractions)} separate components "
+                        f"(areas {parts}{', ...' if len(fractions) > 5 else ''}): keep one or declare it geometry = \"partial\"")
+    v, f, split_notes = _split_non_manifold(v, f)
+    notes += split_notes
+    used, inverse = np.unique(f, return_inverse=True)  # unreferenced vertices go silently
+    v, f = v[used], inverse.reshape(f.shape)
+    if len(f) == 0:
+        raise FormatError(source, "empty mesh after repair")
+    if float(np.ptp(v, axis=0).max()) <= 0:
+        raise FormatError(source, "degenerate mesh (all vertices coincide)")
+    return RepairedSurface(v, f, tuple(notes), tuple(warnings))
