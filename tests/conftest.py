@@ -27,3 +27,12 @@ def oracle():
         return json.loads(path.read_text()) if name.endswith(".json") else path.read_text()
 
     return load
+
+
+@pytest.fixture(scope="session")
+def jaw_hyoid_folder(tmp_path_factory):
+    """The jaw_hyoid template exported once per session (nu 28 Peck muscles, no flex; a few seconds)."""
+    from converter.mjcf.export import write_model_folder
+    from converter.template import build_template
+
+    return write_model_folder(build_template("jaw_hyoid"), tmp_path_factory.mktemp("jh") / "model")

@@ -96,15 +96,6 @@ def synth(synthetic):
 
 
 @pytest.fixture(scope="session")
-def jaw_hyoid_folder(tmp_path_factory):
-    """The jaw_hyoid template exported once (nu 28 Peck muscles, no flex)."""
-    from converter.mjcf.export import write_model_folder
-    from converter.template import build_template
-
-    return write_model_folder(build_template("jaw_hyoid"), tmp_path_factory.mktemp("jh") / "model")
-
-
-@pytest.fixture(scope="session")
 def jaw_hyoid_handle(jaw_hyoid_folder):
     from converter.mjcf.export import load_index, load_model
     from converter.sim.forward import ModelHandle
