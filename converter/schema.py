@@ -75,7 +75,7 @@ def _bare(key: str) -> str:
     return key if ok else json.dumps(key)
 
 
-def show(value: object, limit: int = 60) -> str:
+def show(value: object, limit: int = 200) -> str:
     """A value as the user wrote it (TOML-like), shortened."""
     if isinstance(value, bool):
         text = "true" if value else "false"
