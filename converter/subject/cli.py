@@ -17,6 +17,10 @@ def cmd_build_subject(args: argparse.Namespace) -> int:
     from converter.subject.pipeline import BuildOptions, build_subject
 
     writer = None if args.timestep is None else WriterOptions(timestep=args.timestep)
+    if args.simulate:  # a bad scenario must not cost a whole build
+        from converter.sim.scenario import load_scenario
+
+        load_scenario(args.simulate)
     result, folder = build_subject(args.subject, args.out, BuildOptions(settings=args.settings, writer=writer))
     summary = result.summary(str(folder / "model.xml"))
     stable = None

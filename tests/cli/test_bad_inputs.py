@@ -43,13 +43,14 @@ OUTSIDE = "outside the file's folder"
 @dataclass(frozen=True)
 class Case:
     """``command`` (simulate, track, build) on ``main`` (the file under test, in the folder ``in/``),
-    the other ``files`` of the tree (relative to the test folder; ``->x``: a symlink to x) and the
-    words the error line must hold."""
+    the other ``files`` of the tree (relative to the test folder; ``->x``: a symlink to x), the
+    words the error line must hold and ``extra`` arguments (``{in}``: the folder of ``main``)."""
 
     command: str
     main: str
     needles: tuple[str, ...]
     files: dict[str, str] = field(default_factory=dict)
+    extra: tuple[str, ...] = ()
 
 
 def scenario(change: str = "", base: str = SCENARIO) -> str:
@@ -133,6 +134,8 @@ CASES: dict[str, Case] = {
                         ("part 'jaw' is already deformed by group 'group0'",), JAW),
     "nan_vertex": Case("build", subject(), ("jaw.obj:3", "NaN vertex coordinate"), {"in/jaw.obj": CUBE_OBJ.replace("v 50 50 0", "v 50 nan 0")}),
     "degenerate_mesh": Case("build", subject(), ("jaw.obj", "every triangle is degenerate"), {"in/jaw.obj": "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n"}),
+    "simulate_scenario_typo": Case("build", subject(), ("scenario.toml: unknown table [protocl]",),
+                                   {**JAW, "in/scenario.toml": scenario("[protocol]|[protocl]")}, ("--simulate", "{in}/scenario.toml")),
     "garbage_stl": Case("build", subject('[organs.jaw]\nsurface = "jaw.stl"\n'), ("jaw.stl",), {"in/jaw.stl": "solid x\n\x00\x01 not a facet"}),
 }
 
@@ -170,14 +173,16 @@ def write_tree(root: Path, case: Case) -> Path:
 
 
 def argv(case: Case, main_file: Path, out: Path, model: Path) -> list[str]:
+    extra = [a.replace("{in}", str(main_file.parent)) for a in case.extra]
     if case.command == "build":
-        return ["build-subject", str(main_file), "--out", str(out), "--settings", "fast"]
-    extra = ["--no-render"] if case.command == "simulate" else []
+        return ["build-subject", str(main_file), "--out", str(out), "--settings", "fast", *extra]
+    if case.command == "simulate":
+        extra.append("--no-render")
     return [case.command, str(main_file), "--model", str(model), "--out", str(out), "--timestep", "0.01", *extra]
 
 
 def test_case_count():
-    assert len(CASES) == 47
+    assert len(CASES) == 48
 
 
 @pytest.mark.parametrize("name", sorted(CASES))

@@ -194,3 +194,21 @@ def test_unusable_surfaces_are_refused(vertices, faces, message):
     with pytest.raises(FormatError, match=message) as exc:
         repair_surface(vertices, faces, "seg.stl")
     assert str(exc.value).startswith("seg.stl: ")
+
+
+def test_library_surfaces_with_real_defects(tmp_path, artisynth_dir):
+    """Two library files with the defects of real segmentations: the QL2 larynx surface has two edges
+    shared by more than two triangles, the QL2 maxilla is open (its boundary edges counted here)."""
+    from converter.data import fetch
+    from converter.io.surface import read_surface
+
+    larynx = read_surface(fetch("src/artisynth/models/larynx_QL2/data/larynx_QL2/larynx_surfaceMesh.obj"))
+    _, counts, _ = edge_counts(larynx.faces)
+    assert int((counts > 2).sum()) == 2
+    fixed = repair_surface(larynx.vertices, larynx.faces, larynx.source, "larynx", complete=True)
+    assert "split 2 edges shared by more than two triangles" in " ".join(fixed.notes)
+    assert edge_counts(fixed.faces)[1].max() == 2
+    maxilla = "src/artisynth/models/larynx_QL2/data/larynx_QL2/maxilla.obj"
+    (tmp_path / "subject.toml").write_text(f'[organs.maxilla]\nlibrary = "{maxilla}"\n')
+    organ = load_subject(tmp_path / "subject.toml").organs["maxilla"]
+    assert organ.warnings[0] == hole_warning("maxilla", boundary_edges(read_surface(fetch(maxilla)).faces))
