@@ -1,6 +1,8 @@
 """Declarative schemas of the TOML files users write (scenarios, subject descriptions, ...).
 
-A reader declares what its file may hold and :func:`validate` checks a parsed file against it::
+A reader declares what its file may hold and :func:`validate` (or
+:func:`converter.config.read_checked`) checks a parsed file against it; a new file kind (a
+motion.toml, a cohort.toml) declares its own ``Table`` the same way::
 
     PROTOCOL = Table({"settle": Number(0.0, 600.0, default=0.1), ...})
     SCHEMA = Table({"scenario": Table({...}), "protocol": PROTOCOL, ...})
@@ -11,7 +13,7 @@ The rules, the same for every file:
 * Unknown tables and keys are errors, with a "did you mean" suggestion (``difflib``):
   ``scenario.toml: unknown table [protocl] (did you mean [protocol]?)``.
 * Every value is type- and range-checked; the message shows the key path and the value
-  (``scenario.toml: [protocol] end = -1: must be >= 0``). NaN and infinity are refused.
+  (``scenario.toml: [protocol] end = -1: out of range (0, 600] (s)``). NaN and infinity are refused.
 * File paths (:class:`FilePath`) are resolved, symlinks included, relative to the file's folder and
   must stay inside it unless the file sets ``allow_outside = true`` at its top (a root key declared
   by ``Table(..., outside_key="allow_outside")``).
@@ -23,6 +25,7 @@ Every error is one line, an :class:`~converter.errors.InputError` naming the fil
 
 from __future__ import annotations
 
+import copy
 import difflib
 import json
 import math
@@ -328,8 +331,8 @@ class Table(Field):
         return {**self.defaults(), **out}
 
     def defaults(self) -> dict[str, object]:
-        """The table as an absent one reads: its declared defaults."""
-        return {k: spec.default for k, spec in self.keys.items() if spec.default is not MISSING}
+        """The table as an absent one reads: its declared defaults (copies: the caller may change them)."""
+        return {k: copy.deepcopy(spec.default) for k, spec in self.keys.items() if spec.default is not MISSING}
 
     def _unknown(self, key: str, item: object, ctx: Context) -> str:
         choices = list(self.key_choices or ()) + [k for k in self.keys if k not in (self.key_choices or ())]

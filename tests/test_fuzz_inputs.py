@@ -24,8 +24,9 @@ from converter.sim.scenario import Scenario, load_scenario
 from converter.subject.manifest import SubjectInput, load_subject
 from converter.subject.repair import edge_counts, repair_surface
 
-FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                      HealthCheck.too_slow])
+FUZZ = settings(max_examples=100, deadline=None, derandomize=True, database=None,
+                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+"""Modest and deterministic (the same examples every run); 1500-2000 examples per target passed once (while writing them)."""
 
 TABLES = ("scenario", "protocol", "activations", "targets", "tracking", "subject", "organs", "landmarks", "alignment",
           "registration", "protocl", "activation")

@@ -2,6 +2,7 @@
 
 Layout (paths relative to the toml file unless given with ``library``)::
 
+    allow_outside = false          # optional, before any table: true lets paths leave the toml's folder
     [subject]
     name = "badin"
     units = "auto"                 # "m", "mm", "cm" or "auto" (detected from the organ extents)
