@@ -76,7 +76,7 @@ ORGAN_TABLE = Table({
     "surface": FilePath(suffixes=MESH_SUFFIXES),
     "library": Text(),
     "labels": FilePath(suffixes=LABEL_SUFFIXES),
-    "label": Number(0, 2**31 - 1, integer=True),
+    "label": Number(1, 2**31 - 1, integer=True),  # 0 is the background
     "geometry": Text(choices=GEOMETRY, default="complete"),
     "overlap_mm": Number(0.0, 50.0, open_lo=True, unit="mm"),
 }, exclusive=(("surface", "library", "labels"),))

@@ -212,6 +212,9 @@ def test_any_template_runs_a_scenario_of_another_template(tmp_path, jaw_hyoid_fo
     capsys.readouterr()
     assert main(["simulate", str(scn), "--model", str(jaw_hyoid_folder), "--out", str(tmp_path / "o2"), "--timestep", "0.01",
                  "--no-render"]) == 2
+    scn.write_text(scenario('template = "jaw_hyoid"|'))  # a scenario that names no template runs on any model
+    assert main(["simulate", str(scn), "--model", str(jaw_hyoid_folder), "--out", str(tmp_path / "o3"), "--timestep", "0.01",
+                 "--no-render"]) == 0
 
 
 def test_allow_outside_lets_a_subject_read_files_beside_it(tmp_path):
