@@ -36,6 +36,9 @@ def cmd_build_subject(args: argparse.Namespace) -> int:
     else:
         a = summary["alignment"]
         print(f"{result.subject.name}: aligned on {a['reference']} (scale {a['scale']:.3f}, residual {a['residual_mm']:.2f} mm)")
+        for n, o in result.subject.organs.items():
+            if o.repairs:
+                print(f"  {n:12s} surface repaired: {'; '.join(o.repairs)} (report/inputs.md)")
         for n, r in result.registration.items():
             extra = f"  [{r['region']}; all subject vertices: D_mean {r['d_mean_all_mm']:.2f} mm]" if "d_mean_all_mm" in r else ""
             print(f"  {n:12s} D_mean {r['d_mean_mm']:.2f} mm  D_max {r['d_max_mm']:.2f} mm  sigma {r['sigma_mm']:.2f} mm{extra}")

@@ -116,13 +116,14 @@ def test_real_segmentation_is_repaired_and_registers(real_hyoid, jaw_hyoid, jaw_
 def test_build_subject_reports_repairs_and_warns_once(real_hyoid, tmp_path, capsys):
     syn = real_hyoid[0]
     out = tmp_path / "model"
-    assert main(["build-subject", str(syn.toml), "--out", str(out), "--json", "--settings", "fast"]) == 0
+    assert main(["build-subject", str(syn.toml), "--out", str(out), "--settings", "fast"]) == 0
     captured = capsys.readouterr()
     warnings = [line for line in captured.err.splitlines() if line.startswith("frankmj: warning:")]
     assert len(warnings) == 1 and "hyoid.obj: hyoid is declared complete" in warnings[0] and "boundary edges" in warnings[0]
-    inputs = json.loads(captured.out)["inputs"]["hyoid"]
-    assert inputs["geometry"] == "complete" and len(inputs["repairs"]) == 4 and len(inputs["warnings"]) == 1
-    assert json.loads((out / "report" / "summary.json").read_text())["inputs"] == {"hyoid": inputs}
+    assert "surface repaired: merged " in captured.out and f"split {FINS} edges" in captured.out
+    inputs = json.loads((out / "report" / "summary.json").read_text())["inputs"]["hyoid"]
+    assert inputs["geometry"] == "complete" and len(inputs["repairs"]) == 4 and inputs["warnings"] == [warnings[0].split(": ", 3)[3]]
+    assert inputs["source"] == str((syn.toml.parent / "hyoid.obj").resolve())
     md = (out / "report" / "inputs.md").read_text()
     assert f"repaired: split {FINS} edges shared by more than two triangles" in md
     assert "**warning**: hyoid is declared complete" in md
