@@ -70,7 +70,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         shown = out.path / "jaw_hyoid_tongue"
         print(f"Exported the jaw-hyoid-tongue model to {shown}/ (open scene.xml in MuJoCo's viewer).")
         (staging / "vowel_a").mkdir()
-        result = simulate_into(scenario, load_handle(model, ""), staging / "vowel_a", shown=out.path / "vowel_a",
+        result = simulate_into(scenario, load_handle(model, None), staging / "vowel_a", shown=out.path / "vowel_a",
                                model_label=str(shown), progress=wanted())
     print_summary(result, out.path / "vowel_a")
     return 0 if result["stable"] else 1

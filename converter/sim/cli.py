@@ -14,25 +14,36 @@ from converter.outdir import OutputFolder
 
 if TYPE_CHECKING:
     from converter.sim.forward import ModelHandle
+    from converter.sim.scenario import Scenario
 
 
-def load_handle(model_dir: str | Path | None, template: str, timestep: float | None = None) -> ModelHandle:
-    """The :class:`~converter.sim.forward.ModelHandle` of a model folder; without one, ``template``
-    exported to a temporary folder (removed again). ``timestep`` (s, checked) overrides the model's."""
+def load_handle(model_dir: str | Path | None, scenario: Scenario | None, timestep: float | None = None,
+                any_template: bool = False) -> ModelHandle:
+    """The :class:`~converter.sim.forward.ModelHandle` of a model folder; without one, the scenario's
+    template exported to a temporary folder (removed again). ``timestep`` (s, checked) overrides the
+    model's. Given a ``scenario`` that names its template, a model folder of another template is
+    refused unless ``any_template`` (:func:`converter.sim.scenario.check_template`); callers that
+    made the folder for the scenario pass None."""
     from converter.mjcf.export import load_index, load_model, write_model_files
     from converter.mjcf.writer import check_timestep
     from converter.sim.forward import ModelHandle
+    from converter.sim.scenario import check_template
 
     if timestep is not None:
         timestep = check_timestep(timestep, "--timestep")
     if model_dir is None:
         from converter.template import build_template
 
+        if scenario is None:
+            raise ValueError("load_handle: a model folder or a scenario (whose template to export) is needed")
         with tempfile.TemporaryDirectory(prefix="frankmj-model-") as tmp:
-            write_model_files(build_template(template), Path(tmp))
+            write_model_files(build_template(scenario.template), Path(tmp))
             handle = ModelHandle(load_model(tmp), load_index(tmp))
     else:
-        handle = ModelHandle(load_model(model_dir), load_index(model_dir))
+        index = load_index(model_dir)
+        if scenario is not None:
+            check_template(scenario, index, model_dir, any_template)
+        handle = ModelHandle(load_model(model_dir), index)
     if timestep is not None:
         handle.model.opt.timestep = timestep
     return handle
@@ -68,20 +79,21 @@ def simulate_into(scenario_path: str | Path, handle: ModelHandle, folder: Path, 
 
 def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: str | Path | OutputFolder,
                  render: bool = True, timestep: float | None = None, *, force: bool = False,
-                 progress: bool = False) -> dict:
+                 progress: bool = False, any_template: bool = False) -> dict:
     """Run one scenario headless and write ``trajectory.npz``, ``summary.json`` and end-posture PNGs.
 
     ``out``: the output folder (a path is checked as :class:`~converter.outdir.OutputFolder` of
     ``simulate``, with ``force``). Without ``model_dir`` the scenario's template is exported to a
-    temporary folder first. ``timestep`` (s) overrides the model's time step for this run.
-    Everything is checked before the simulation starts; nothing is written on error.
+    temporary folder first. ``timestep`` (s) overrides the model's time step for this run. A
+    scenario that names its template runs on a model folder of another template only with
+    ``any_template``. Everything is checked before the simulation starts; nothing is written on error.
     """
     from converter.sim.scenario import load_scenario
 
     scenario = load_scenario(scenario_path)
     if not isinstance(out, OutputFolder):
         out = OutputFolder(out, "simulate", inputs=[scenario_path, model_dir], force=force)
-    handle = load_handle(model_dir, scenario.template, timestep)
+    handle = load_handle(model_dir, scenario, timestep, any_template)
     label = str(model_dir) if model_dir else f"template {scenario.template} (exported to a temporary folder)"
     with out.writing() as staging:
         return simulate_into(scenario_path, handle, staging, render=render, shown=out.path, model_label=label,
@@ -106,12 +118,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from converter.progress import wanted
 
     result = run_scenario(args.scenario, args.model, args.out, render=not args.no_render, timestep=args.timestep,
-                          force=args.force, progress=wanted(args.json))
+                          force=args.force, progress=wanted(args.json), any_template=args.any_template)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
         print_summary(result, args.out)
     return 0 if result["stable"] else 1
+
+
+def add_any_template_option(p: argparse.ArgumentParser) -> None:
+    """``--any-template``: run a scenario on a model folder of another template than it names."""
+    p.add_argument("--any-template", action="store_true",
+                   help="run the scenario even if --model is a model of another template than its [scenario] template")
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -122,4 +140,5 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-render", action="store_true", help="skip the end-posture PNGs")
     add_timestep_option(p, "the simulation's")
+    add_any_template_option(p)
     p.set_defaults(func=cmd_simulate)
