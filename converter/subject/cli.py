@@ -30,15 +30,18 @@ def build_subject_command(toml: str | Path, out_arg: str, command: str, *, force
     from converter.progress import stage_bars
     from converter.sim.scenario import load_scenario
     from converter.subject.manifest import load_subject
-    from converter.subject.pipeline import BuildOptions, register_subject, subject_inputs, write_subject_folder
+    from converter.subject.pipeline import (BuildOptions, announce_input_warnings, register_subject,
+                                            subject_inputs, write_subject_folder)
 
     subject = load_subject(toml)
     if simulate:
         load_scenario(simulate)  # a broken scenario fails now, not after the registration
     out = OutputFolder(out_arg, command, inputs=[*subject_inputs(subject), simulate], force=force)
+    options = BuildOptions(settings=settings, writer=writer)
+    announce_input_warnings(subject, options)
     bars, close = stage_bars(progress)
     try:
-        result = register_subject(subject, BuildOptions(settings=settings, writer=writer), bars)
+        result = register_subject(subject, options, bars)
     finally:
         close()
     stable = None

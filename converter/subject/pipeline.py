@@ -254,6 +254,12 @@ def input_warnings(subject: SubjectInput) -> list[str]:
     return [f"{o.source}: {w}" for o in subject.organs.values() for w in o.warnings]
 
 
+def announce_input_warnings(subject: SubjectInput, options: BuildOptions) -> None:
+    """Hand each input warning to ``options.warn`` (nothing when it is None)."""
+    for line in input_warnings(subject) if options.warn is not None else ():
+        options.warn(line)
+
+
 def resolve_groups(groups: tuple[GroupSpec, ...], parts: dict[str, PartGeometry]) -> list[GroupSpec]:
     """Groups restricted to the available parts; parts in no group's source list join none."""
     out = []
@@ -684,9 +690,7 @@ def build_subject(toml: str | Path, out: str | Path | OutputFolder, options: Bui
     t_load = time.perf_counter() - t0
     if not isinstance(out, OutputFolder):
         out = OutputFolder(out, "build-subject", inputs=subject_inputs(subject))
-    warn = (options or BuildOptions()).warn
-    for line in input_warnings(subject) if warn is not None else ():
-        warn(line)
+    announce_input_warnings(subject, options or BuildOptions())
     result = register_subject(subject, options, progress)
     result.timings = {"load": t_load, **result.timings}
     with out.writing() as staging:
