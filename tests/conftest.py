@@ -16,6 +16,18 @@ import json  # noqa: E402
 import pytest  # noqa: E402
 
 
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Under ``CI=true`` a skipped test fails: CI installs every dependency and has the library copy,
+    so a skip there can only hide a failure (a missing data directory, a broken renderer)."""
+    outcome = yield
+    report = outcome.get_result()
+    if os.environ.get("CI") == "true" and report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        report.outcome = "failed"
+        report.longrepr = f"skipped under CI=true, where every test must run: {reason}"
+
+
 @pytest.fixture(scope="session")
 def oracle():
     """Load an independently derived table from the library copy's ``oracle/`` folder (tests only)."""

@@ -41,7 +41,6 @@ def test_tongue_tasks_step(tongue_dir, task):
 
 def test_inverse_policy_protrudes_the_tongue(tongue_dir):
     """§5.2.1 on the template: the tracking QP raises the tongue to the palate (~45 s)."""
-    pytest.importorskip("converter.inverse.tracker", reason="needs converter.inverse (issue 6)")
     from converter.envs.policies import InversePolicy, ZeroPolicy
     from converter.envs.rollout import run_episode
 

@@ -83,7 +83,6 @@ def test_bad_policy_files(jaw_hyoid_dir, tmp_path):
 
 def test_track_reward_improves_with_inverse_policy(jaw_hyoid_dir, jaw_opening_track):
     """The per-step tracking QP of converter.inverse follows the jaw opening far better than zero activations."""
-    pytest.importorskip("converter.inverse.tracker", reason="needs converter.inverse (issue 6)")
     env = envs.load(jaw_hyoid_dir, "track", {"trajectory": str(jaw_opening_track), "controls": "exciters",
                                              "bilateral": True})
     zero = run_episode(env, ZeroPolicy(), seed=0)
@@ -96,7 +95,6 @@ def test_track_reward_improves_with_inverse_policy(jaw_hyoid_dir, jaw_opening_tr
 
 
 def test_inverse_policy_needs_one_substep(jaw_hyoid_dir, jaw_opening_track):
-    pytest.importorskip("converter.inverse.tracker", reason="needs converter.inverse (issue 6)")
     env = envs.load(jaw_hyoid_dir, "track", {"trajectory": str(jaw_opening_track)}, {"n_sub_steps": 2})
     env.reset()
     with pytest.raises(InputError, match="n_sub_steps"):
