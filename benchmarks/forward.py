@@ -51,7 +51,6 @@ def run_one(template: str, steps: int, timestep: float, dof_order: str = "amd") 
     import mujoco
 
     from converter.mjcf.export import load_index, load_model, write_model_folder
-    from converter.mjcf.writer import WriterOptions
     from converter.sim.forward import ModelHandle
     from converter.template import build_template
 
@@ -60,7 +59,7 @@ def run_one(template: str, steps: int, timestep: float, dof_order: str = "amd") 
     t_build = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        opts = WriterOptions(timestep=timestep) if dof_order == "amd" else _writer_options(timestep, dof_order)
+        opts = _writer_options(timestep, dof_order)
         folder = write_model_folder(tpl, Path(tmp) / "m", opts)
         t_export = time.perf_counter() - t0
         h = ModelHandle(load_model(folder), load_index(folder))
@@ -93,7 +92,7 @@ def _writer_options(timestep: float, dof_order: str):  # type: ignore[no-untyped
         return WriterOptions(timestep=timestep, dof_order=dof_order)
     except TypeError:
         if dof_order != "file":
-            raise
+            raise SystemExit(f"this frankmj writer has no dof order {dof_order!r} (it writes node-file order)") from None
         return WriterOptions(timestep=timestep)
 
 
