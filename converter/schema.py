@@ -207,6 +207,45 @@ class Names(Field):
 
 
 @dataclass(frozen=True)
+class Numbers(Field):
+    """A list of finite numbers, each checked by ``item`` (a :class:`Number`: range, integer, unit);
+    ``min_items`` to ``max_items`` of them; ``increasing``: strictly increasing; ``distinct``: no repeats."""
+
+    item: Number = Number()
+    default: object = MISSING
+    min_items: int = 1
+    max_items: int = 100000
+    increasing: bool = False
+    distinct: bool = False
+
+    @property
+    def expected(self) -> str:  # type: ignore[override]
+        return f"a list of {self.item.expected.removeprefix('a ').removeprefix('an ')}s"
+
+    def parse(self, value: object, ctx: Context) -> object:
+        if not isinstance(value, list):
+            raise ctx.bad(value, f"must be {self.expected}")
+        if not self.min_items <= len(value) <= self.max_items:
+            raise ctx.bad(value, f"needs {self.min_items} to {self.max_items} numbers, has {len(value)}")
+        out = []
+        for i, v in enumerate(value):
+            try:
+                out.append(self.item.parse(v, ctx))
+            except InputError:
+                raise ctx.bad(value, f"item {i + 1} ({show(v)}) must be {self.item.expected}") from None
+        if self.increasing:
+            for i in range(1, len(out)):
+                if not out[i] > out[i - 1]:
+                    raise ctx.bad(value, f"must be strictly increasing (item {i + 1}, {show(value[i])}, "
+                                         f"follows {show(value[i - 1])})")
+        if self.distinct:
+            dup = sorted({v for v in out if out.count(v) > 1})
+            if dup:
+                raise ctx.bad(value, f"lists {', '.join(show(v) for v in dup)} twice")
+        return out
+
+
+@dataclass(frozen=True)
 class Matrix(Field):
     """A ``rows`` x ``cols`` array of finite numbers (list of lists)."""
 
@@ -280,7 +319,7 @@ class Either(Field):
 
 
 def _fits_kind(option: Field, value: object) -> bool:
-    kinds: dict[type, tuple[type, ...]] = {Table: (dict,), Text: (str,), FilePath: (str,), Names: (list,), Matrix: (list,)}
+    kinds: dict[type, tuple[type, ...]] = {Table: (dict,), Text: (str,), FilePath: (str,), Names: (list,), Numbers: (list,), Matrix: (list,)}
     if isinstance(option, Number):
         return isinstance(value, (int, float)) and not isinstance(value, bool)
     return isinstance(value, kinds.get(type(option), ()))

@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from converter.config import read_checked
-from converter.errors import FrankmjError, InputError
+from converter.errors import FormatError, FrankmjError, InputError
 from converter.schema import Either, FilePath, Flag, Matrix, Names, Number, Table, TableArray, Text
 from converter.subject.repair import repair_surface
 from converter.template.frank import COMPONENTS, PRESETS
@@ -211,29 +211,13 @@ def _read_meshio(path: Path) -> tuple[FloatArray, IntArray]:
 
 def label_surface(path: Path, label: int) -> tuple[FloatArray, IntArray]:
     """Marching-cubes surface of ``label`` in a NIfTI label volume, in the volume's world
-    coordinates (the affine's units, normally mm). Raises if the label is absent."""
-    import nibabel as nib
-    from skimage.measure import marching_cubes
+    coordinates (the affine's units, normally mm); :mod:`converter.io.labels`. Raises if the label is absent."""
+    from converter.io.labels import label_mesh, read_label_volume
 
     try:
-        img = nib.load(str(path))
-        data = np.asarray(img.dataobj)
-    except Exception as exc:
-        raise _err(path, f"cannot read label volume: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
-    if data.ndim != 3:
-        raise _err(path, f"label volume must be 3-D, has shape {data.shape}")
-    mask = data == label
-    if not mask.any():
-        present = [int(x) for x in np.unique(data) if x != 0][:12]
-        raise _err(path, f"label {label} is absent from the volume (labels present: {present})")
-    padded = np.pad(mask.astype(np.float32), 1)
-    verts, faces, _, _ = marching_cubes(padded, level=0.5)
-    verts = verts - 1.0
-    aff = np.asarray(img.affine, float)
-    world = verts @ aff[:3, :3].T + aff[:3, 3]
-    if np.linalg.det(aff[:3, :3]) < 0:
-        faces = faces[:, ::-1]
-    return world, np.asarray(faces, np.int64)
+        return label_mesh(read_label_volume(path), label)
+    except FormatError as exc:
+        raise InputError(str(exc)) from None
 
 
 # ---------------------------------------------------------------------------------------------
