@@ -1,7 +1,7 @@
 """Property-based fuzzing of the user-file readers: whatever the input, the result is a valid value
 or a one-line :class:`InputError` / :class:`FormatError` naming the file - never another exception.
 
-Targets: the forward and inverse scenario readers and ``subject.toml`` (random TOML text, and random
+Targets: the forward and inverse scenario readers, ``subject.toml`` and ``motion.toml`` (random TOML text, and random
 tables built from the real key names, near-misses and random values), the surface reader (random
 bytes as OBJ/STL/PLY, random OBJ text) and the surface repair (random vertex and triangle arrays).
 """
@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 from converter.errors import FormatError, InputError
 from converter.inverse.scenario import load_inverse_scenario
 from converter.io.surface import SurfaceMesh, read_surface
+from converter.motion import MotionSequence, load_motion
 from converter.sim.scenario import Scenario, load_scenario
 from converter.subject.manifest import SubjectInput, load_subject
 from converter.subject.repair import edge_counts, repair_surface
@@ -29,13 +30,15 @@ FUZZ = settings(max_examples=100, deadline=None, derandomize=True, database=None
 """Modest and deterministic (the same examples every run); 1500-2000 examples per target passed once (while writing them)."""
 
 TABLES = ("scenario", "protocol", "activations", "targets", "tracking", "subject", "organs", "landmarks", "alignment",
-          "registration", "protocl", "activation")
+          "registration", "protocl", "activation", "motion", "frames", "surfaces", "volumes", "tracks")
 KEYS = ("name", "template", "absent", "settle", "ramp_end", "end", "GGM", "bi_ad", "source", "targets", "tongue", "jaw",
         "weights", "dorsum", "clearance", "hold", "wm", "wa", "reuse", "controls", "bilateral", "units", "surface",
         "library", "labels", "label", "geometry", "overlap_mm", "file", "matrix", "settings", "groups", "reference",
-        "allow_outside", "setle", "surfce", "hyoid")
+        "allow_outside", "setle", "surfce", "hyoid", "times", "rate", "count", "first", "pattern", "files", "organs",
+        "optional", "ignore")
 WORDS = ("jaw_hyoid", "jaw_hyoid_tongue", "frank", "forward", "file", "palate", "contact", "settled", "complete", "partial",
-         "mm", "auto", "fast", "jaw.obj", "t.npz", "../jaw.obj", "/etc/passwd", "link.obj", "", "GGM", "jaw")
+         "mm", "auto", "fast", "jaw.obj", "t.npz", "../jaw.obj", "/etc/passwd", "link.obj", "", "GGM", "jaw",
+         "{frame}.obj", "t.csv")
 
 scalars = st.one_of(
     st.sampled_from(WORDS), st.text(max_size=12), st.booleans(), st.integers(-10**6, 10**6),
@@ -89,8 +92,12 @@ VALID: dict[str, dict] = {
                            "hyoid": {"surface": "link.obj"}},
                 "alignment": {"matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]},
                 "registration": {"settings": "fast", "groups": [{"name": "g", "reference": ["jaw"], "source": ["jaw"]}]}},
+    "motion": {"allow_outside": False, "motion": {"name": "m", "units": "mm"}, "frames": {"times": [0.0, 0.1], "first": 0},
+               "surfaces": {"files": {"hyoid": ["jaw.obj", "link.obj"]}}, "organs": {"hyoid": {"optional": True}},
+               "tracks": {"file": "t.csv", "organ": "hyoid"}},
 }
-"""A valid file per reader (``hyoid`` reads a link leaving the folder: refused unless allow_outside)."""
+"""A valid file per reader (``hyoid`` reads a link leaving the folder: refused unless allow_outside; the
+tetrahedron, 50 mm, has a hyoid's size)."""
 
 mutations = st.lists(st.tuples(st.integers(0, 10**6), st.sampled_from(["replace", "delete", "rename", "add"]), values,
                                st.one_of(st.sampled_from(KEYS), st.text(max_size=6))), max_size=4)
@@ -138,12 +145,13 @@ def folder(tmp_path_factory) -> Path:
     (inner / "jaw.obj").write_text(text)
     (root / "jaw.obj").write_text(text)
     (inner / "link.obj").symlink_to("../jaw.obj")
+    (inner / "t.csv").write_text("id,frame,x,y,z\n1,0,0,0,1\n1,1,0,0,2\n")
     np.savez(inner / "t.npz", time=np.array([0.0, 0.1]), positions=np.zeros((2, 1, 3)), names=np.array(["marker_ltmj"]))
     return inner
 
 
 READERS = {"scenario": (load_scenario, Scenario), "inverse": (load_inverse_scenario, object),
-           "subject": (load_subject, SubjectInput)}
+           "subject": (load_subject, SubjectInput), "motion": (load_motion, MotionSequence)}
 
 
 def check_reader(path: Path, reader: str) -> None:
@@ -174,6 +182,10 @@ def test_the_valid_files_are_valid(folder):
     with pytest.raises(InputError, match="outside the file's folder"):
         load_subject(write(folder, "subject", VALID["subject"]))
     assert set(load_subject(write(folder, "subject", {**VALID["subject"], "allow_outside": True})).organs) == {"jaw", "hyoid"}
+    with pytest.raises(InputError, match="outside the file's folder"):
+        load_motion(write(folder, "motion", VALID["motion"]))
+    motion = load_motion(write(folder, "motion", {**VALID["motion"], "allow_outside": True}))
+    assert motion.tracks is not None and motion.tracks.mask.all() and len(motion.frames) == 2
 
 
 def write(folder: Path, reader: str, doc: dict) -> Path:

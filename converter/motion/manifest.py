@@ -47,6 +47,7 @@ header declares its spatial unit uses that (a declared ``units`` that disagrees 
 from __future__ import annotations
 
 import math
+import re
 import string
 from dataclasses import dataclass
 from pathlib import Path
@@ -174,7 +175,13 @@ def _frame_times(frames: dict, toml: Path) -> tuple[FloatArray, IntArray]:
 
 def _pattern_paths(pattern: str, where: Context, numbers: IntArray, organ: str | None, suffixes: tuple[str, ...]) -> list[Path]:
     """The files a pattern names for every frame number (resolved and confined, not checked)."""
-    fields = {f for _, f, _, _ in string.Formatter().parse(pattern) if f is not None}
+    try:
+        parsed = list(string.Formatter().parse(pattern))
+    except ValueError as exc:
+        raise where.bad(pattern, f"not a valid pattern ({exc})") from None
+    fields = {f for _, f, _, _ in parsed if f is not None}
+    if any(int(n) > 64 for _, _, spec, _ in parsed if spec for n in re.findall(r"\d+", spec)):
+        raise where.bad(pattern, "format widths above 64 are refused")
     unknown = sorted(fields - {"frame", "organ"})
     if unknown:
         raise where.bad(pattern, f"unknown placeholder {{{unknown[0]}}} (use {{frame}} and {{organ}})")
