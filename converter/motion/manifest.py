@@ -153,7 +153,12 @@ class MotionManifest:
 
     def frame_name(self, k: int) -> str:
         """``frame 3 (t = 0.2 s)`` for frame index ``k`` (0-based), as messages name it."""
-        return f"frame {int(self.numbers[k])} (t = {float(self.times[k]):g} s)"
+        return frame_name(self.numbers, self.times, k)
+
+
+def frame_name(numbers: IntArray, times: FloatArray, k: int) -> str:
+    """``frame 3 (t = 0.2 s)``: frame index ``k`` by its number and time, as messages name it."""
+    return f"frame {int(numbers[k])} (t = {float(times[k]):g} s)"
 
 
 def _err(toml: Path, message: str) -> InputError:
@@ -233,7 +238,7 @@ def _surface_organs(table: dict, ctx: Context, numbers: IntArray, settings: dict
 def _check_presence(organs: dict[str, OrganSeries], times: FloatArray, numbers: IntArray, toml: Path, wanted: dict[str, list]) -> None:
     """Missing frames (no file at all) and organs absent where they are not optional."""
     for k in range(len(times)):
-        frame = f"frame {int(numbers[k])} (t = {float(times[k]):g} s)"
+        frame = frame_name(numbers, times, k)
         absent = [o for o in organs.values() if o.files[k] is None]
         if len(absent) == len(organs):
             names = ", ".join(_shown(p, toml) for p in (wanted[o.name][k] for o in absent) if p is not None)
@@ -276,7 +281,7 @@ def read_manifest(path: str | Path) -> MotionManifest:
         for k, p in enumerate(paths):
             if p is None or not p.is_file():
                 what = f"{_shown(p, toml)} not found" if p is not None else "no file listed"
-                raise _err(toml, f"frame {int(numbers[k])} (t = {float(times[k]):g} s) is missing: {what}")
+                raise _err(toml, f"{frame_name(numbers, times, k)} is missing: {what}")
         volumes = tuple(paths)  # type: ignore[arg-type]
         ids = vol["labels"]
         twice = sorted({v for v in ids.values() if list(ids.values()).count(v) > 1})

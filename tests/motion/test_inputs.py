@@ -272,3 +272,20 @@ def test_errors_are_frankmj_errors(make_motion):
     toml.write_text("[frames]\nrate = -1\ncount = 2\n")
     with pytest.raises(FrankmjError, match=r"\[frames\] rate = -1: out of range"):
         load_motion(toml)
+
+
+def test_ply_and_vtk_frames(make_motion):
+    """Every surface format of subject.toml reads here too (PLY through trimesh, VTK through meshio)."""
+    meshio = pytest.importorskip("meshio")
+    import trimesh
+
+    folder, toml = make_motion()
+    jaw = trimesh.load(str(folder / "frames/01/jaw.stl"))
+    jaw.export(str(folder / "jaw2.ply"))
+    meshio.write(str(folder / "jaw3.vtk"), meshio.Mesh(np.asarray(jaw.vertices), [("triangle", np.asarray(jaw.faces))]))
+    toml.write_text(toml.read_text().replace('organs = ["jaw", "hyoid"]', 'organs = ["hyoid"]')
+                    + 'jaw = ["frames/01/jaw.stl", "jaw2.ply", "jaw3.vtk"]\n')
+    m = load_motion(toml)
+    first, *rest = (f.organs["jaw"].vertices for f in m.frames)
+    for v in rest:
+        np.testing.assert_allclose(np.sort(v, axis=0), np.sort(first, axis=0), atol=1e-9)
