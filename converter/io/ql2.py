@@ -19,6 +19,15 @@ Muscles (``*_muscles.csv``)
 
 Attachments (``*_attachments.csv``)
     ``node, nodeId, <body>`` (larynx, tongue) or ``<body>, nodeId`` (face).
+
+Tissues (``tissues.csv``)
+    ``<type>, <name>, <side>, <origin body>, <insertion body>, <n>, x1, y1, z1, ..., xn, yn, zn,
+    p1, p2, ...`` -- one point-to-point element per line (:class:`QL2Tissue`); the parameters
+    after the n points are, as ``larynx_QL2/components/Tissue.java`` reads them: ``muscle``
+    damping, passive fraction, tendon ratio, force scaling; ``ligament`` stiffness (N/m), damping
+    (N s/m), rest length flag (0: zero rest length, -1 or absent: the length at load); ``joint``
+    linear compliance, rotary compliance, min angle, max angle (degrees); ``plane`` angle, size,
+    compliance (its two "points" are a centre and a normal).
 """
 
 from __future__ import annotations
@@ -32,7 +41,7 @@ from converter.errors import FormatError
 from converter.io._text import parse_int, read_lines, split_numbers
 from converter.io.volume import VolumeMesh, ids_to_indices
 
-__all__ = ["QL2Muscle", "read_ql2_fem", "read_ql2_muscles", "read_ql2_attachments"]
+__all__ = ["QL2Muscle", "QL2Tissue", "read_ql2_fem", "read_ql2_muscles", "read_ql2_attachments", "read_ql2_tissues"]
 
 _ARTISYNTH_HEX_TO_FRANKMJ = [3, 2, 1, 0, 7, 6, 5, 4]
 
@@ -206,3 +215,55 @@ def read_ql2_attachments(path: str | Path) -> dict[str, np.ndarray]:
             raise FormatError(path, "empty body name", line=lineno)
         out.setdefault(body, []).append(parse_int(tok, path, lineno, "node id"))
     return {k: np.asarray(v, dtype=np.int64) for k, v in out.items()}
+
+
+TISSUE_PARAMETERS = {"muscle": 4, "ligament": 2, "joint": 4, "plane": 3}
+"""Required parameter count after the points, per tissue type (a ligament's rest-length flag is optional)."""
+
+
+@dataclass(frozen=True)
+class QL2Tissue:
+    """One line of QL2's ``tissues.csv`` (file units: metres, QL2 y-up frame).
+
+    Attributes:
+        kind: ``"muscle"``, ``"ligament"``, ``"joint"`` or ``"plane"``.
+        name: as in the file (e.g. ``"cricothyroid (pars recta)"``).
+        side: ``"left"``, ``"right"`` or ``""`` (unpaired).
+        origin, insertion: body names (``"anchor"`` is QL2's fixed body).
+        points: (n, 3) the element's points, origin first.
+        params: the numbers after the points (see the module docstring for their meaning).
+    """
+
+    kind: str
+    name: str
+    side: str
+    origin: str
+    insertion: str
+    points: np.ndarray
+    params: tuple[float, ...]
+
+
+def read_ql2_tissues(path: str | Path) -> list[QL2Tissue]:
+    """Read QL2's ``tissues.csv``: one :class:`QL2Tissue` per line, in file order.
+
+    Raises:
+        FormatError: an unknown type, a point count below 2, missing or non-numeric values.
+    """
+    out: list[QL2Tissue] = []
+    for lineno, f in _fields(path):
+        kind = f[0].lower()
+        if kind not in TISSUE_PARAMETERS:
+            raise FormatError(path, f"unknown tissue type {f[0]!r} (expected one of {sorted(TISSUE_PARAMETERS)})",
+                              line=lineno)
+        if len(f) < 6:
+            raise FormatError(path, "expected 'type, name, side, origin, insertion, n, points..., parameters'",
+                              line=lineno)
+        n = parse_int(f[5], path, lineno, "point count")
+        need = 6 + 3 * n + TISSUE_PARAMETERS[kind]
+        if n < 2 or len(f) < need:
+            raise FormatError(path, f"{kind} {f[1]!r}: {n} points need at least {need} fields, got {len(f)}",
+                              line=lineno)
+        values = split_numbers(" ".join(f[6:]), path, lineno, what="value")
+        pts = np.asarray(values[:3 * n], dtype=np.float64).reshape(n, 3)
+        out.append(QL2Tissue(kind, f[1], f[2].lower(), f[3], f[4], pts, tuple(float(v) for v in values[3 * n:])))
+    return out

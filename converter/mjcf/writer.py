@@ -13,6 +13,13 @@ How each part of the template is realised (SI units, Badin frame):
   (dx <= 0); the lateral walls act on lateral motion, which the symmetric joint does not have; the
   bite planes are small spheres on the jaw at ``lbite``/``rbite`` colliding with plane geoms placed
   through the planes' IP origins (shifted by the sphere radius), so the teeth cannot close past IP.
+* **Jointed parts** (the larynx's cartilages, :class:`~converter.template.model.PartJoint`): a body
+  that is a child of its parent part's body (or of the world), with a hinge (axis, range), a planar
+  joint (two slides in the plane and a hinge about its normal) or six free DOFs (three slides and a
+  ball at the part's joint origin) relative to the parent; the part's body damping as joint damping.
+* **Ligaments**: tension-only spring tendons between two sites, ``springlength = [eps, L]`` with L
+  the rest length (``eps`` = :data:`~converter.mjcf.muscles.SPRING_DEADBAND_LOW`, never 0: MuJoCo
+  4.1 reads ``"0 L"`` as a cable), so zero force below L and -k (l - L) above; damping on the tendon.
 * **Hyoid**: three world-axis slide joints with the frame spring's translational stiffness and a
   ball joint with its rotational stiffness (MuJoCo's ball spring is the axis-angle spring of
   ArtiSynth's RotAxisFrameMaterial), all at rest at the template's rest pose; body damping as joint
@@ -50,6 +57,7 @@ from converter.template.model import (
     BodyPoint,
     EmbeddedPoint,
     NodePoint,
+    PartJoint,
     RigidPart,
     SoftPart,
     Template,
@@ -144,6 +152,7 @@ class ModelIndex:
     exciters: dict[str, dict[str, float]] = field(default_factory=dict)
     markers: dict[str, str] = field(default_factory=dict)
     joints: dict[str, list[str]] = field(default_factory=dict)
+    ligaments: dict[str, str] = field(default_factory=dict)
     tmj: dict = field(default_factory=dict)
     mass_damping: dict[str, float] = field(default_factory=dict)
     dof_order: dict = field(default_factory=dict)
@@ -164,12 +173,16 @@ def _add_mesh(spec: mujoco.MjSpec, name: str, part: RigidPart) -> str:
     return name
 
 
-def _rigid_body(spec: mujoco.MjSpec, part: RigidPart, index: ModelIndex) -> mujoco.MjsBody:
+def _rigid_body(spec: mujoco.MjSpec, part: RigidPart, index: ModelIndex, parent: mujoco.MjsBody | None = None,
+                parent_pose: np.ndarray | None = None) -> mujoco.MjsBody:
+    """The body of a rigid part (the world body for a fixed one), a child of ``parent`` (default: the world)
+    whose pose ``parent_pose`` (4x4 world, rest) places it."""
     if part.fixed:
         body = spec.worldbody
         geom_name = part.name
     else:
-        body = spec.worldbody.add_body(name=part.name, pos=part.pose[:3, 3].tolist(), quat=_quat(part.pose[:3, :3]))
+        rel = part.pose if parent_pose is None else np.linalg.inv(parent_pose) @ part.pose
+        body = (parent or spec.worldbody).add_body(name=part.name, pos=rel[:3, 3].tolist(), quat=_quat(rel[:3, :3]))
         body.explicitinertial = True
         body.mass = part.mass
         body.ipos = part.com.tolist()
@@ -242,6 +255,149 @@ def _add_hyoid_joints(hyoid: mujoco.MjsBody, template: Template, index: ModelInd
     hyoid.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_BALL, pos=part.com.tolist(),
                     stiffness=kr, damping=part.damping[1])
     index.joints["hyoid"] = names
+
+
+def _in_plane_axes(normal: np.ndarray) -> list[tuple[str, np.ndarray]]:
+    """The two world axes (label, unit vector) of the plane normal to ``normal`` (which must be a world axis)."""
+    axes = [(label, ax) for label, ax in zip("xyz", np.eye(3)) if abs(float(np.dot(ax, normal))) < 1e-9]
+    if len(axes) != 2:
+        raise InputError(f"planar joint normal {np.round(normal, 6).tolist()} is not a world axis")
+    return axes
+
+
+@dataclass(frozen=True)
+class SpringBushing:
+    """The exact linearisation at rest of zero-rest-length springs between a part and its parent.
+
+    Springs of stiffness k_i (N/m) and damping d_i (N s/m) between coincident points p_i give, for a
+    small translation u and rotation theta about the stiffness-weighted centroid ``centre`` c, the
+    energy 1/2 sum k_i |u + theta x (p_i - c)|^2 = 1/2 K |u|^2 + 1/2 theta^T K_r theta (no coupling, by
+    the choice of c), K = sum k_i, K_r = sum k_i (|r_i|^2 I - r_i r_i^T), r_i = p_i - c. ``axes``
+    (3x3, columns, world at rest) are the principal axes of K_r and ``k_rotation`` its eigenvalues
+    (N m/rad); the damping likewise (N s/m; N m s/rad on the same axes).
+    """
+
+    centre: np.ndarray
+    k_linear: float
+    d_linear: float
+    axes: np.ndarray
+    k_rotation: np.ndarray
+    d_rotation: np.ndarray
+
+
+def spring_bushing(template: Template, joint: PartJoint) -> SpringBushing:
+    """The :class:`SpringBushing` of the ligaments ``joint.springs`` (zero rest length, ends on the
+    joint's part and parent at coincident rest points, within 0.1 mm)."""
+    pts, k, d = [], [], []
+    for name in joint.springs:
+        lig = template.ligaments[name]
+        ends = [template.rigid[a.part].pose[:3, :3] @ a.local + template.rigid[a.part].pose[:3, 3] for a in lig.ends]
+        if lig.rest_length > 1e-4 or np.linalg.norm(ends[0] - ends[1]) > 1e-4:
+            raise InputError(f"joint {joint.name}: ligament {name} is not a zero-length spring")
+        pts.append(0.5 * (ends[0] + ends[1]))
+        k.append(lig.stiffness)
+        d.append(lig.damping)
+    P, kk, dd = np.asarray(pts), np.asarray(k), np.asarray(d)
+    c = (kk[:, None] * P).sum(axis=0) / kk.sum()
+    r = P - c
+
+    def rotational(w: np.ndarray) -> np.ndarray:
+        return sum(wi * (ri @ ri * np.eye(3) - np.outer(ri, ri)) for wi, ri in zip(w, r))
+
+    lam, axes = np.linalg.eigh(rotational(kk))
+    d_rot = np.einsum("ji,jk,ki->i", axes, rotational(dd), axes)
+    return SpringBushing(c, float(kk.sum()), float(dd.sum()), axes, lam, d_rot)
+
+
+def _add_part_joint(body: mujoco.MjsBody, part: RigidPart, joint: PartJoint, template: Template,
+                    index: ModelIndex) -> None:
+    """A part's :class:`PartJoint` as MuJoCo joints of its body (frames and axes at the rest pose).
+
+    A free joint held by zero-length springs (``joint.springs``) becomes three slides and three
+    hinges about the principal axes of its :func:`spring_bushing`, with that stiffness and damping:
+    as tendons, zero-rest-length springs have no direction at rest, and the 0.6 g arytenoids rang
+    at the step frequency (period 2 dt, 1.5 mrad) instead of settling."""
+    R, inv = part.pose[:3, :3], np.linalg.inv(part.pose)
+    origin = (inv[:3, :3] @ joint.origin + inv[:3, 3]).tolist()
+    lin, rot = joint.damping
+    names: list[str] = []
+
+    def slide(label: str, axis: np.ndarray, stiffness: float = 0.0, damping: float = 0.0) -> None:
+        names.append(f"{joint.name}_{label}")
+        body.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(R.T @ axis).tolist(),
+                       stiffness=stiffness, damping=lin + damping)
+
+    if joint.kind == "hinge":
+        names.append(joint.name)
+        j = body.add_joint(name=joint.name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=(R.T @ joint.axis).tolist(),
+                           pos=origin, damping=rot)
+        if joint.range is not None:
+            j.range = list(joint.range)
+    elif joint.kind == "planar":
+        for label, axis in _in_plane_axes(np.asarray(joint.axis, float)):
+            slide(label, axis)
+        names.append(f"{joint.name}_rotation")
+        body.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_HINGE, axis=(R.T @ joint.axis).tolist(),
+                       pos=origin, damping=rot)
+    elif joint.kind == "free" and joint.springs:
+        bushing = spring_bushing(template, joint)
+        for label, axis in zip("xyz", np.eye(3)):
+            slide(label, axis, bushing.k_linear, bushing.d_linear)
+        centre = (inv[:3, :3] @ bushing.centre + inv[:3, 3]).tolist()
+        for i, (axis, k, c) in enumerate(zip(bushing.axes.T, bushing.k_rotation, bushing.d_rotation)):
+            names.append(f"{joint.name}_r{i}")
+            body.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_HINGE, axis=(R.T @ axis).tolist(), pos=centre,
+                           stiffness=float(k), damping=rot + float(c))
+    elif joint.kind == "free":
+        for label, axis in zip("xyz", np.eye(3)):
+            slide(label, axis)
+        names.append(f"{joint.name}_rotation")
+        body.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_BALL, pos=origin, damping=rot)
+    else:
+        raise InputError(f"joint {joint.name}: unknown kind {joint.kind!r}")
+    index.joints[part.name] = names
+
+
+def _add_rigid_bodies(spec: mujoco.MjSpec, template: Template, index: ModelIndex) -> dict[str, mujoco.MjsBody]:
+    """Every rigid part's body, jointed parts under their parents (parents first)."""
+    joints = {j.part: j for j in template.joints.values()}
+    bodies: dict[str, mujoco.MjsBody] = {}
+    pending = list(template.rigid.values())
+    while pending:
+        ready = [p for p in pending if p.name not in joints or joints[p.name].parent in ("world", *bodies)]
+        if not ready:
+            raise InputError(f"joints of {[p.name for p in pending]}: parent part missing or cyclic")
+        for part in ready:
+            joint = joints.get(part.name)
+            parent = None if joint is None or joint.parent == "world" else joint.parent
+            if parent is not None and template.rigid[parent].fixed:
+                parent = None
+            bodies[part.name] = _rigid_body(spec, part, index, bodies.get(parent) if parent else None,
+                                            template.rigid[parent].pose if parent else None)
+            if joint is not None and not part.fixed:
+                _add_part_joint(bodies[part.name], part, joint, template, index)
+        pending = [p for p in pending if p.name not in bodies]
+    return bodies
+
+
+def _add_ligaments(spec: mujoco.MjSpec, template: Template, owners: dict, cache: dict, index: ModelIndex) -> None:
+    """Each ligament whose ends are in the model as a tension-only spring tendon (see the module docstring)."""
+    present = {*template.rigid, *owners}
+    eps = mj_muscles.SPRING_DEADBAND_LOW
+    in_joints = {n: j.name for j in template.joints.values() for n in j.springs}
+    for name, lig in template.ligaments.items():
+        if name in in_joints:
+            index.ligaments[name] = f"joint {in_joints[name]} (linearised stiffness)"
+            continue
+        if not {a.part for a in lig.ends if not isinstance(a, WorldPoint)} <= present:
+            continue
+        sites = [_site_for(spec, a, template, owners, cache) for a in lig.ends]
+        tendon = mj_muscles.add_tendon(spec, name, sites, rgba=(0.95, 0.95, 0.9, 1.0))
+        tendon.stiffness = [float(lig.stiffness), 0.0, 0.0]
+        tendon.springlength = [eps, max(float(lig.rest_length), eps)]
+        if lig.damping > 0:
+            tendon.damping = [float(lig.damping), 0.0, 0.0]
+        index.ligaments[name] = name
 
 
 def _lumped_masses(nodes: np.ndarray, tets: np.ndarray, density: float) -> np.ndarray:
@@ -495,8 +651,8 @@ def _add_embedded_attachments(spec: mujoco.MjSpec, template: Template, owners: d
 
 
 def _add_muscles(spec: mujoco.MjSpec, template: Template, owners: dict, opts: WriterOptions,
-                 index: ModelIndex) -> None:
-    cache: dict = {}
+                 index: ModelIndex, cache: dict | None = None) -> None:
+    cache = {} if cache is None else cache
     present = {*template.rigid, *owners}
     for name, m in template.muscles.items():
         if not m.enabled and not opts.include_disabled_muscles:
@@ -622,9 +778,7 @@ def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[m
     spec.option.timestep = opts.timestep
     spec.option.gravity = np.asarray(template.gravity, float).tolist()
     index = ModelIndex()
-    bodies = {}
-    for part in template.rigid.values():
-        bodies[part.name] = _rigid_body(spec, part, index)
+    bodies = _add_rigid_bodies(spec, template, index)
     if "jaw" in bodies and template.jaw_joint is not None:
         _add_jaw_joints(spec, bodies["jaw"], template, index)
     if "hyoid" in bodies:
@@ -641,7 +795,9 @@ def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[m
     if opts.contacts and "tongue" in owners:
         mj_contacts.add_tongue_contacts(spec, template, index.notes)
     _add_embedded_attachments(spec, template, owners, index)
-    _add_muscles(spec, template, owners, opts, index)
+    sites: dict = {}
+    _add_muscles(spec, template, owners, opts, index, sites)
+    _add_ligaments(spec, template, owners, sites, index)
     _add_skins(spec, template, owners, index)
     resolve_exciters(template, index)
     for set_name, ms in template.markers.items():

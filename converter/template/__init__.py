@@ -15,6 +15,7 @@ from converter.template.model import (
     Material,
     Muscle,
     NodePoint,
+    PartJoint,
     PeckLaw,
     Provenance,
     RigidPart,
@@ -29,6 +30,6 @@ from converter.template.model import (
 __all__ = [
     "COMPONENTS", "PRESETS", "build_template", "merge", "Anchor", "Attachment", "BodyPoint", "CondylarGuide",
     "EmbeddedPoint", "ExciterGroup", "FrameSpring", "JawJoint", "Ligament", "MarkerSet", "Material", "Muscle",
-    "NodePoint", "PeckLaw", "Provenance", "RigidPart", "SkinSurface", "SoftPart", "SurfaceMesh", "Template",
+    "NodePoint", "PartJoint", "PeckLaw", "Provenance", "RigidPart", "SkinSurface", "SoftPart", "SurfaceMesh", "Template",
     "UnilateralPlane", "WorldPoint",
 ]

@@ -1,4 +1,4 @@
-"""Assemble the FRANK-like template from its fragments (jaw-hyoid, tongue, soft palate, face, airway).
+"""Assemble the FRANK-like template from its fragments (jaw-hyoid, tongue, soft palate, face, airway, larynx).
 
 Each builder returns a :class:`~converter.template.model.Template` fragment; :func:`merge` joins them
 (names must not collide) and :func:`build_template` wires the cross-part facts (the hyoid rest pose
@@ -13,11 +13,12 @@ from dataclasses import replace
 from converter.errors import InputError
 from converter.template.model import Template
 
-COMPONENTS = ("jaw_hyoid", "tongue", "soft_palate", "face", "airway")
-"""Components of the full template, in build order. Pharynx and larynx come later."""
+COMPONENTS = ("jaw_hyoid", "tongue", "soft_palate", "face", "airway", "larynx")
+"""Components the template can be built from, in build order. The pharynx comes later."""
 
 PRESETS: dict[str, tuple[str, ...]] = {
-    "frank": COMPONENTS,
+    "frank": ("jaw_hyoid", "tongue", "soft_palate", "face", "airway"),
+    "jaw_hyoid_tongue_larynx": ("jaw_hyoid", "tongue", "larynx"),
     "jaw_hyoid_tongue": ("jaw_hyoid", "tongue"),
     "jaw_hyoid": ("jaw_hyoid",),
 }
@@ -27,7 +28,8 @@ def merge(name: str, fragments: Iterable[Template]) -> Template:
     """Join template fragments into one; raises on a duplicate name within any collection."""
     out = Template(name=name)
     for frag in fragments:
-        for attr in ("rigid", "soft", "muscles", "ligaments", "exciters", "attachments", "springs", "markers", "skins"):
+        for attr in ("rigid", "soft", "muscles", "ligaments", "exciters", "attachments", "springs", "joints", "markers",
+                     "skins"):
             dst, src = getattr(out, attr), getattr(frag, attr)
             clash = set(dst) & set(src)
             if clash:
@@ -42,7 +44,8 @@ def merge(name: str, fragments: Iterable[Template]) -> Template:
 def build_template(components: Iterable[str] | str = "frank") -> Template:
     """Build the template from the ArtiSynth library (fetched or from ``FRANKMJ_ARTISYNTH_DIR``).
 
-    ``components`` is a preset name (``"frank"``, ``"jaw_hyoid_tongue"``, ``"jaw_hyoid"``) or an
+    ``components`` is a preset name (``"frank"``, ``"jaw_hyoid_tongue_larynx"``, ``"jaw_hyoid_tongue"``,
+    ``"jaw_hyoid"``) or an
     iterable of component names from :data:`COMPONENTS`. The jaw-hyoid component is always included.
     """
     if isinstance(components, str):
@@ -88,6 +91,11 @@ def build_template(components: Iterable[str] | str = "frank") -> Template:
         # loaded jaw vs 0.78 mm from the rest jaw); attach it in the rest pose so that the template's
         # rest state has no prestrain: local = inv(T_rest) node.
         fragments.append(build_face(jaw_pose=fragments[0].rigid["jaw"].pose))
+    if "larynx" in wanted:
+        from converter.template.larynx import build_larynx
+
+        # after the tongue: the larynx's hyoid ends attach to the hyoid at its rest pose
+        fragments.append(build_larynx(fragments[0].rigid["hyoid"].pose))
     template = merge(name, fragments)
     if "soft_palate" in wanted and "tongue" in wanted:
         from converter.template.palate import resolve_tongue_attachment

@@ -336,6 +336,37 @@ class FrameSpring:
     rest_pose: np.ndarray
 
 
+@dataclass(frozen=True)
+class PartJoint:
+    """The joint that carries a rigid part relative to its parent (another rigid part or the world).
+
+    Defined at the template rest posture, in world coordinates (m): ``origin`` is a point on the
+    joint axis (hinge) or the rotation centre (planar, free); ``axis`` is the hinge axis or the
+    normal of the plane of motion (unit vector). Kinds:
+
+    * ``"hinge"``: one rotation about ``axis`` through ``origin``, limited to ``range`` (rad,
+      positive = right-handed about ``axis``; None = unlimited).
+    * ``"planar"``: translation in the plane normal to ``axis`` and rotation about ``axis``
+      (ArtiSynth's FullPlanarJoint; 3 DOF).
+    * ``"free"``: 6 DOF relative to the parent (what holds the part are springs and muscles).
+
+    ``damping`` is (translational N s/m, rotational N m s/rad) on the joint's DOFs. ``springs``
+    names zero-rest-length ligaments between the part and its parent (coincident ends at rest) that
+    act as this joint's stiffness (a free joint held by them, like QL2's cricoarytenoid joint).
+    """
+
+    name: str
+    part: str
+    parent: str
+    kind: Literal["hinge", "planar", "free"]
+    origin: np.ndarray
+    axis: np.ndarray
+    range: tuple[float, float] | None = None
+    damping: tuple[float, float] = (0.0, 0.0)
+    source: str = ""
+    springs: tuple[str, ...] = ()
+
+
 @dataclass
 class JawJoint:
     """The jaw's constraints: two curved condylar guides and unilateral planes (defined at IP)."""
@@ -410,6 +441,7 @@ class Template:
     attachments: dict[str, Attachment] = field(default_factory=dict)
     jaw_joint: JawJoint | None = None
     springs: dict[str, FrameSpring] = field(default_factory=dict)
+    joints: dict[str, PartJoint] = field(default_factory=dict)
     markers: dict[str, MarkerSet] = field(default_factory=dict)
     skins: dict[str, SkinSurface] = field(default_factory=dict)
     gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.8]))

@@ -39,6 +39,58 @@ THESIS_TABLE_A1 = {
 }
 
 
+# Tang 2017 Table A.6 (FRANK larynx muscles): Fmax N, rest length l0 cm, Lopt and Lmax as ratios of l0,
+# tendon ratio; all Peck with passive fraction 0.2 and damping 0. Keys: frankmj's muscle name stems.
+THESIS_TABLE_A6 = {
+    "CPR": (1.00, 1.64, 0.95, 1.15, 0.10), "CPO": (1.00, 2.14, 0.95, 1.15, 0.10),
+    "IAT": (1.00, 1.78, 0.95, 1.15, 0.10), "IAO": (1.00, 1.84, 0.95, 1.15, 0.10),
+    "TS": (1.00, 1.96, 0.95, 1.15, 0.10), "TI": (1.00, 2.66, 0.95, 1.15, 0.10),
+    "TE": (0.60, 1.92, 0.95, 1.15, 0.10), "TV": (1.00, 1.76, 0.95, 1.15, 0.10),
+    "LC": (1.50, 0.91, 0.95, 1.15, 0.10), "PCO": (1.00, 1.92, 0.95, 1.15, 0.10),
+    "ST": (0.75, 8.81, 0.95, 1.15, 0.10), "SteH": (0.50, 10.32, 0.95, 1.15, 0.10),
+}
+LARYNX_ABSENT_FROM_A6 = {
+    "TE": "external thyroarytenoid: an FEM muscle of the laryngeal mucosa, which this slice does not build",
+}
+# Tang 2017 Table A.7 (FRANK ligaments): stiffness N/m. Keys: Table A.7 abbreviations (frankmj's names
+# without the _L/_R side).
+THESIS_TABLE_A7 = {
+    "CTL": 100.0, "CTPL": 100.0, "CTAL": 100.0, "CAIL": 500.0, "CAML": 100.0, "CALL": 200.0, "CAAL": 100.0,
+    "CAPL": 100.0, "TEL": 50.0, "TLL": 5.0, "TML": 5.0, "CLL": 5000.0, "CML": 50.0, "VL": 100.0, "HML": 100.0,
+    "HLL": 100.0, "TAM1": 5.0, "TAM2": 5.0, "TPM1": 5.0, "TPM2": 5.0,
+}
+
+
+def _stem(name: str) -> str:
+    return name.split("_")[0]
+
+
+def larynx_vs_tables_a6_a7(t: Template) -> dict:
+    """The larynx muscles (one per abbreviation, right side or midline) and ligaments next to thesis
+    Tables A.6 and A.7, with the abbreviations of the tables that the template lacks."""
+    muscles: dict[str, dict] = {}
+    for name, m in sorted(t.muscles.items()):
+        stem = _stem(name)
+        if m.structure != "larynx" or m.law is None or stem in muscles or name.endswith("_L"):
+            continue
+        l0 = m.law.opt_length  # QL2: lopt = length at load (= rest)
+        ours = [m.fmax, round(l0 * 100, 2), 1.0, round(m.law.max_length / l0, 3), m.law.tendon_ratio]
+        muscles[stem] = {"ours": ours, "passive_fraction": m.law.passive_fraction, "damping_Ns_per_m": m.law.damping,
+                         "thesis": list(THESIS_TABLE_A6[stem]) if stem in THESIS_TABLE_A6 else None,
+                         "full_name": m.full_name}
+    ligaments: dict[str, dict] = {}
+    for name, lig in sorted(t.ligaments.items()):
+        stem = _stem(name)
+        if stem in THESIS_TABLE_A7 and stem not in ligaments:
+            ligaments[stem] = {"stiffness_N_per_m": [lig.stiffness, THESIS_TABLE_A7[stem]],
+                               "rest_length_mm": round(lig.rest_length * 1e3, 3)}
+    absent = {k: LARYNX_ABSENT_FROM_A6.get(k, "not in tissues.csv") for k in THESIS_TABLE_A6 if k not in muscles}
+    missing_lig = {k: ("the cricothyroid joint (a hinge here)" if k == "CLL" else "not in tissues.csv")
+                   for k in THESIS_TABLE_A7 if k not in ligaments}
+    return {"muscles": muscles, "absent_muscles": absent, "ligaments": ligaments, "absent_ligaments": missing_lig,
+            "columns": ["Fmax N", "l0 cm", "Lopt/l0", "Lmax/l0", "tendon ratio"]}
+
+
 def _world(t: Template, anchor) -> np.ndarray:
     part = t.rigid[anchor.part]
     return part.pose[:3, :3] @ anchor.local + part.pose[:3, 3]
@@ -117,6 +169,13 @@ def template_report(t: Template) -> dict:
         "markers": {name: len(s.markers) for name, s in t.markers.items()},
         "skins": {name: {"vertices": int(len(s.mesh.vertices)), "masters": s.masters} for name, s in t.skins.items()},
         "jaw_muscles_vs_thesis_table_a1": jaw_muscles_vs_table_a1(t) if "jaw" in t.rigid else {},
+        "joints": {j.name: {"kind": j.kind, "part": j.part, "parent": j.parent, "origin_m": np.round(j.origin, 7).tolist(),
+                          "axis": np.round(j.axis, 6).tolist(),
+                          "range_deg": None if j.range is None else [round(float(np.degrees(a)), 3) for a in j.range],
+                          "springs": list(j.springs)}
+                   for j in t.joints.values()},
+        "ligaments": {"count": len(t.ligaments), "names": sorted(t.ligaments)},
+        "larynx_vs_thesis_tables_a6_a7": larynx_vs_tables_a6_a7(t) if "thyroid" in t.rigid else {},
         "notes": t.notes,
     }
 
@@ -163,6 +222,20 @@ def format_report(r: dict) -> str:
         for m, e in cmp.items():
             cells = [f"{e[k][0]:>6.4g} | {e[k][1]:<6.4g}" for k in ("fmax_N", "rest_length_cm", "lopt_over_l0", "lmax_over_l0", "tendon_ratio")]
             lines.append(f"  {m.upper():<4} " + " ".join(f"{c:>13}" for c in cells))
+    lar = r.get("larynx_vs_thesis_tables_a6_a7", {})
+    if lar:
+        lines += ["", f"Joints: " + ", ".join(f"{e['part']} {e['kind']} on {e['parent']}" for e in r["joints"].values()),
+                  f"Ligaments: {r['ligaments']['count']} (tension-only springs)",
+                  "", "Larynx muscles (right side or midline), QL2 law: ours | thesis Table A.6",
+                  f"  {'':<5} {'Fmax N':>15} {'l0 cm':>13} {'Lopt/l0':>13} {'Lmax/l0':>13} {'T.R.':>11}"]
+        for m, e in lar["muscles"].items():
+            th = e["thesis"] or ["-"] * 5
+            cells = [f"{o:>6.4g} | {x:<6}" if isinstance(x, str) else f"{o:>6.4g} | {x:<6.4g}" for o, x in zip(e["ours"], th)]
+            lines.append(f"  {m:<5} " + " ".join(f"{c:>13}" for c in cells))
+        for m, why in lar["absent_muscles"].items():
+            lines.append(f"  {m:<5} absent: {why}")
+        lines.append("Larynx ligaments, stiffness N/m: ours | Table A.7: " + ", ".join(
+            f"{k} {v['stiffness_N_per_m'][0]:g} | {v['stiffness_N_per_m'][1]:g}" for k, v in lar["ligaments"].items()))
     for note in r["notes"]:
         lines.append(f"Note: {note}")
     return "\n".join(lines)
