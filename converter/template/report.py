@@ -87,8 +87,15 @@ def larynx_vs_tables_a6_a7(t: Template) -> dict:
     absent = {k: LARYNX_ABSENT_FROM_A6.get(k, "not in tissues.csv") for k in THESIS_TABLE_A6 if k not in muscles}
     missing_lig = {k: ("the cricothyroid joint (a hinge here)" if k == "CLL" else "not in tissues.csv")
                    for k in THESIS_TABLE_A7 if k not in ligaments}
-    return {"muscles": muscles, "absent_muscles": absent, "ligaments": ligaments, "absent_ligaments": missing_lig,
-            "columns": ["Fmax N", "l0 cm", "Lopt/l0", "Lmax/l0", "tendon ratio"]}
+    from converter.template.larynx import CARTILAGES
+
+    parts = {n: t.rigid[n] for n in CARTILAGES if n in t.rigid}
+    summary = {"cartilages": len(parts), "dynamic": sum(not p.fixed for p in parts.values()),
+               "mass_kg": float(sum(p.mass for p in parts.values())),
+               "muscles": sum(m.structure == "larynx" for m in t.muscles.values()),
+               "ligaments": len(t.ligaments), "joints": len(t.joints)}
+    return {"summary": summary, "muscles": muscles, "absent_muscles": absent, "ligaments": ligaments,
+            "absent_ligaments": missing_lig, "columns": ["Fmax N", "l0 cm", "Lopt/l0", "Lmax/l0", "tendon ratio"]}
 
 
 def _world(t: Template, anchor) -> np.ndarray:
@@ -224,7 +231,10 @@ def format_report(r: dict) -> str:
             lines.append(f"  {m.upper():<4} " + " ".join(f"{c:>13}" for c in cells))
     lar = r.get("larynx_vs_thesis_tables_a6_a7", {})
     if lar:
-        lines += ["", f"Joints: " + ", ".join(f"{e['part']} {e['kind']} on {e['parent']}" for e in r["joints"].values()),
+        n = lar["summary"]
+        lines += ["", f"Larynx (QL2): {n['cartilages']} cartilages ({n['dynamic']} dynamic), {n['mass_kg'] * 1e3:.1f} g; "
+                  f"{n['muscles']} muscles, {n['ligaments']} ligaments, {n['joints']} joints",
+                  "Joints: " + ", ".join(f"{e['part']} {e['kind']} on {e['parent']}" for e in r["joints"].values()),
                   f"Ligaments: {r['ligaments']['count']} (tension-only springs)",
                   "", "Larynx muscles (right side or midline), QL2 law: ours | thesis Table A.6",
                   f"  {'':<5} {'Fmax N':>15} {'l0 cm':>13} {'Lopt/l0':>13} {'Lmax/l0':>13} {'T.R.':>11}"]

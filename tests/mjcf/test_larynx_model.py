@@ -47,7 +47,8 @@ def preset(tmp_path_factory):
 
 def _run(m, index, group: str | None = None, level: float = LEVEL, duration: float = SETTLE):
     """Simulate from rest under gravity (and ``group`` at ``level``); returns the data and the worst
-    excursion (rad) of the cricothyroid hinge beyond its range over all steps."""
+    excursion (rad) of the cricothyroid hinge beyond its range over all steps. Every step's Newton
+    solve must converge below the iteration cap."""
     d = mujoco.MjData(m)
     if group:
         for act, gain in index.exciters[group].items():
@@ -59,6 +60,7 @@ def _run(m, index, group: str | None = None, level: float = LEVEL, duration: flo
         mujoco.mj_step(m, d)
         q = d.qpos[m.jnt_qposadr[j.id]]
         worst = max(worst, lo - q, q - hi)
+        assert d.solver_niter[0] < m.opt.iterations, "a step at the solver's iteration cap"
     return d, worst
 
 

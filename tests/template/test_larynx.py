@@ -172,6 +172,8 @@ def test_report_lists_the_larynx_beside_tables_a6_a7(jhtl):
     assert lar["muscles"]["SteH"]["ours"][1] == pytest.approx(10.32, abs=0.01)
     assert "TE" in lar["absent_muscles"] and lar["ligaments"]["VL"]["stiffness_N_per_m"] == [100.0, 100.0]
     assert r["joints"]["cricothyroid"]["range_deg"] == [-60.0, 60.0]
+    assert lar["summary"] == {"cartilages": 7, "dynamic": 5, "mass_kg": pytest.approx(23.9e-3, rel=0.01), "muscles": 28,
+                              "ligaments": 34, "joints": 5}
     text = format_report(r)
     assert "thesis Table A.6" in text and "cricoid hinge on thyroid" in text
 
