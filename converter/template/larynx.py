@@ -203,19 +203,23 @@ def _side(t: QL2Tissue) -> tuple[Side, str]:
     return {"left": ("left", "_L"), "right": ("right", "_R")}.get(t.side, ("mid", ""))
 
 
-def _stem(abbr: str) -> str:
-    """Exciter group of a muscle stem (``IAT_inf`` -> ``IAT``)."""
-    return abbr.split("_")[0]
+def name_stem(name: str) -> str:
+    """A larynx muscle's or ligament's table abbreviation, its exciter group (``IAT_inf``, ``VL_R`` -> ``IAT``, ``VL``)."""
+    return name.split("_")[0]
+
+
+def _selected(tissues: list[QL2Tissue], kind: str, names: dict[str, str]):
+    """(tissue, side, template name) of the ``kind`` tissues listed in ``names`` between known bodies."""
+    for t in tissues:
+        if t.kind == kind and t.name in names and _known(t):
+            side, suffix = _side(t)
+            yield t, side, names[t.name] + suffix
 
 
 def build_laryngeal_muscles(tissues: list[QL2Tissue], hyoid_pose: np.ndarray) -> dict[str, Muscle]:
     """The Peck muscles of :data:`MUSCLES` from ``tissues.csv`` (QL2's law, see the module docstring)."""
     out: dict[str, Muscle] = {}
-    for t in tissues:
-        if t.kind != "muscle" or t.name not in MUSCLES or not _known(t):
-            continue
-        side, suffix = _side(t)
-        name = MUSCLES[t.name] + suffix
+    for t, side, name in _selected(tissues, "muscle", MUSCLES):
         pts = _to_badin(t.points)
         bodies = [t.origin] + ["anchor"] * (len(pts) - 2) + [t.insertion]  # via points: fixed (QL2 particles)
         chain = [_anchor(b, p, hyoid_pose) for b, p in zip(bodies, pts)]
@@ -235,14 +239,10 @@ def build_laryngeal_muscles(tissues: list[QL2Tissue], hyoid_pose: np.ndarray) ->
 def build_ligaments(tissues: list[QL2Tissue], hyoid_pose: np.ndarray) -> dict[str, Ligament]:
     """The tension-only springs of :data:`LIGAMENTS` from ``tissues.csv`` (stiffness N/m, damping N s/m)."""
     out: dict[str, Ligament] = {}
-    for t in tissues:
-        if t.kind != "ligament" or t.name not in LIGAMENTS or not _known(t):
-            continue
-        _, suffix = _side(t)
+    for t, _, name in _selected(tissues, "ligament", LIGAMENTS):
         pts = _to_badin(t.points[[0, -1]])
         zero_rest = len(t.params) > 2 and t.params[2] == 0.0
         rest = 0.0 if zero_rest else float(np.linalg.norm(pts[1] - pts[0]))
-        name = LIGAMENTS[t.name] + suffix
         out[name] = Ligament(name, (_anchor(t.origin, pts[0], hyoid_pose), _anchor(t.insertion, pts[1], hyoid_pose)),
                              stiffness=t.params[0], rest_length=rest, damping=t.params[1],
                              source=f"{TISSUES}: {t.side + ' ' if t.side else ''}{t.name}")
@@ -296,7 +296,7 @@ def build_exciters(muscles: dict[str, Muscle]) -> dict[str, ExciterGroup]:
     """One bilateral exciter per abbreviation (``CPR`` -> ``CPR_L``, ``CPR_R``) and :data:`EXCITER_GROUPS`."""
     groups: dict[str, list[str]] = {}
     for name in muscles:
-        groups.setdefault(_stem(name), []).append(name)
+        groups.setdefault(name_stem(name), []).append(name)
     out = {g: ExciterGroup(g, names, [1.0] * len(names), "larynx") for g, names in groups.items()}
     for g, members in EXCITER_GROUPS.items():
         present = [m for m in members if m in out]

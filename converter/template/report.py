@@ -61,16 +61,14 @@ THESIS_TABLE_A7 = {
 }
 
 
-def _stem(name: str) -> str:
-    return name.split("_")[0]
-
-
 def larynx_vs_tables_a6_a7(t: Template) -> dict:
     """The larynx muscles (one per abbreviation, right side or midline) and ligaments next to thesis
     Tables A.6 and A.7, with the abbreviations of the tables that the template lacks."""
+    from converter.template.larynx import CARTILAGES, name_stem
+
     muscles: dict[str, dict] = {}
     for name, m in sorted(t.muscles.items()):
-        stem = _stem(name)
+        stem = name_stem(name)
         if m.structure != "larynx" or m.law is None or stem in muscles or name.endswith("_L"):
             continue
         l0 = m.law.opt_length  # QL2: lopt = length at load (= rest)
@@ -80,15 +78,13 @@ def larynx_vs_tables_a6_a7(t: Template) -> dict:
                          "full_name": m.full_name}
     ligaments: dict[str, dict] = {}
     for name, lig in sorted(t.ligaments.items()):
-        stem = _stem(name)
+        stem = name_stem(name)
         if stem in THESIS_TABLE_A7 and stem not in ligaments:
             ligaments[stem] = {"stiffness_N_per_m": [lig.stiffness, THESIS_TABLE_A7[stem]],
                                "rest_length_mm": round(lig.rest_length * 1e3, 3)}
     absent = {k: LARYNX_ABSENT_FROM_A6.get(k, "not in tissues.csv") for k in THESIS_TABLE_A6 if k not in muscles}
     missing_lig = {k: ("the cricothyroid joint (a hinge here)" if k == "CLL" else "not in tissues.csv")
                    for k in THESIS_TABLE_A7 if k not in ligaments}
-    from converter.template.larynx import CARTILAGES
-
     parts = {n: t.rigid[n] for n in CARTILAGES if n in t.rigid}
     summary = {"cartilages": len(parts), "dynamic": sum(not p.fixed for p in parts.values()),
                "mass_kg": float(sum(p.mass for p in parts.values())),
