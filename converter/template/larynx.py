@@ -15,7 +15,11 @@ mapped mesh frames, at the identity pose (the template's rest posture is QL2's l
 Parts. Mass properties from the mapped meshes at QL2's uniform cartilage density 1900 kg/m^3
 (``HardBody``), by the divergence theorem as ArtiSynth computes them (the thyroid mesh is open, 13
 pieces). Body damping as ``HardBody``: 0.1 N s/m and 1e-5 N m s/rad. QL2's hyoid is not used: its
-tissues attach to the template's hyoid at the same world points (see :func:`hyoid_point`).
+tissues attach to the template's hyoid at the same world points (see :func:`hyoid_point`). QL2's
+hyoid is another mesh than the template's (x[0.104, 0.137] vs x[0.110, 0.139] m), so those points lie
+2-7 mm off the template hyoid's surface (lateral thyrohyoid ligament 2.1 mm, thyrohyoid muscles
+6.7-7.0 mm, omohyoid 7.3 mm); moving them onto it needs a fit of the two hyoids (an unconstrained
+rigid ICP of the two meshes leaves 1.6-2.9 mm RMS and shifts sideways, so it is not used).
 
 Joints (:class:`~converter.template.model.PartJoint`):
 

@@ -114,6 +114,32 @@ def test_bodies_joints_and_ligament_tendons(rigid):
     assert all(s > 0 for s in stiff[3:])
 
 
+def test_arytenoid_bushing_is_the_linearised_ligaments(rigid):
+    """The slides and hinges of a cricoarytenoid joint store, for a small motion, the energy of its
+    five zero-length springs: 1/2 sum k |u + theta x r_i|^2 (rigid-body kinematics, to first order)."""
+    from converter.mjcf.writer import spring_bushing
+
+    t, m, index = rigid
+    joint = t.joints["arytenoid_L"]
+    b = spring_bushing(t, joint)
+    # the springs' points (each pair coincident to 5 um; cartilage frames = world at rest)
+    pts = np.array([0.5 * (t.ligaments[n].ends[0].local + t.ligaments[n].ends[1].local) for n in joint.springs])
+    k = np.array([t.ligaments[n].stiffness for n in joint.springs])
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        u, theta = rng.normal(scale=1e-4, size=3), rng.normal(scale=1e-3, size=3)
+        springs = 0.5 * float((k * ((u + np.cross(theta, pts - b.centre)) ** 2).sum(axis=1)).sum())
+        phi = b.axes.T @ theta
+        bushing = 0.5 * b.k_linear * float(u @ u) + 0.5 * float((b.k_rotation * phi**2).sum())
+        assert bushing == pytest.approx(springs, rel=1e-12)
+    hinges = [m.joint(n).id for n in index.joints["arytenoid_L"][3:]]
+    np.testing.assert_allclose(m.jnt_stiffness[hinges], b.k_rotation, rtol=1e-12)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    np.testing.assert_allclose(d.xanchor[hinges], np.repeat(b.centre[None], 3, axis=0), atol=1e-12)
+    np.testing.assert_allclose(d.xaxis[hinges], b.axes.T, atol=1e-9)
+
+
 def test_ligament_is_tension_only(rigid):
     from converter.mjcf.muscles import tendon_passive_force
 
