@@ -2,7 +2,7 @@
 
 Usage::
 
-    FRANKMJ_ARTISYNTH_DIR=../shared/artisynth_models python benchmarks/forward.py [--templates jaw_hyoid_tongue frank]
+    FRANKMJ_ARTISYNTH_DIR=../shared/artisynth_models python benchmarks/forward.py [--templates jaw_hyoid_tongue jaw_hyoid_tongue_larynx frank]
         [--steps 80] [--timestep 0.005] [--dof-orders amd file] [--python OTHER_PYTHON ...] [--rounds 2]
 
 Every row runs in its own process (so the memory figure is that row's): it builds the template,
@@ -199,7 +199,7 @@ def sweep(rounds: int = 3) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--templates", nargs="+", default=["jaw_hyoid_tongue", "frank"])
+    ap.add_argument("--templates", nargs="+", default=["jaw_hyoid_tongue", "jaw_hyoid_tongue_larynx", "frank"])
     ap.add_argument("--steps", type=int, default=80)
     ap.add_argument("--timestep", type=float, default=0.005)
     ap.add_argument("--dof-orders", nargs="+", default=["amd"], help="writer vertex-body orders (amd, mmd, file)")
