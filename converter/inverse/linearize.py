@@ -94,7 +94,7 @@ import numpy as np
 
 from converter.inverse.controls import ControlMap
 from converter.inverse.metric import MetricAssembler, moment_matrix
-from converter.inverse.presolve import LowRankCorrected, PresolveStats, StepPresolver
+from converter.inverse.presolve import LowRankCorrected, PresolveStats, StepPresolver, step2_from_presolved
 from converter.sparse import FACTOR_BACKENDS, SpdFactor, SpdSolver
 
 
@@ -224,6 +224,10 @@ class FiniteDifferenceLinearizer:
     def warm_start(self, data: mujoco.MjData, a: np.ndarray, amap: AffineMap) -> np.ndarray:
         """``qacc_warmstart`` for the real step with controls ``a``: the map's prediction."""
         return amap.predict_qacc(a, data.qvel, float(self.model.opt.timestep))
+
+    def finish_step(self, data: mujoco.MjData) -> None:
+        """``mj_step2`` of the real step."""
+        mujoco.mj_step2(self.model, data)
 
     def observe(self, data: mujoco.MjData) -> None:
         """Called after the real step (nothing to record here)."""
@@ -386,6 +390,8 @@ class AnalyticLinearizer:
     _solver: SpdSolver | None = field(default=None, init=False, repr=False)
     _presolver: StepPresolver | None = field(default=None, init=False, repr=False)
     _awaiting_record: bool = field(default=False, init=False, repr=False)
+    _start_converged: bool = field(default=False, init=False, repr=False)
+    _backup: mujoco.MjData | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.reuse < 1:
@@ -436,11 +442,18 @@ class AnalyticLinearizer:
         s = self._scratch
         ctrl = self.controls.ctrl(a0)
         pre = self._presolver.presolve(data, ctrl, data.qacc_warmstart) if self._presolver else None
-        mujoco.mj_copyData(s, m, data)
-        s.ctrl[:] = ctrl
-        if pre is not None:
-            s.qacc_warmstart[:] = pre.qacc
-        mujoco.mj_step2(m, s)
+
+        def start() -> None:
+            mujoco.mj_copyData(s, m, data)
+            s.ctrl[:] = ctrl
+            if pre is not None:
+                s.qacc_warmstart[:] = pre.qacc
+
+        start()
+        if pre is not None and pre.converged:
+            step2_from_presolved(m, s, start)
+        else:
+            mujoco.mj_step2(m, s)
         qvel0 = s.qvel.copy()
         if pre is not None:
             self._presolver.record(s)
@@ -466,7 +479,23 @@ class AnalyticLinearizer:
             return predicted
         pre = self._presolver.presolve(data, self.controls.ctrl(a), predicted)
         self._awaiting_record = pre is not None
+        self._start_converged = pre is not None and pre.converged
         return predicted if pre is None else pre.qacc
+
+    def finish_step(self, data: mujoco.MjData) -> None:
+        """``mj_step2`` of the real step started at :meth:`warm_start`: at a converged presolve,
+        through :func:`~converter.inverse.presolve.step2_from_presolved` (the same step, without
+        MuJoCo 4.1's direct smooth solve when MuJoCo certifies the start)."""
+        m = self.model
+        if not self._start_converged:
+            mujoco.mj_step2(m, data)
+            return
+        if self._backup is None:
+            self._backup = mujoco.MjData(m)
+        backup = self._backup
+        mujoco.mj_copyData(backup, m, data)
+        step2_from_presolved(m, data, lambda: mujoco.mj_copyData(data, m, backup))
+        self._start_converged = False
 
     def observe(self, data: mujoco.MjData) -> None:
         """Called after the real step started at :meth:`warm_start`: whether MuJoCo certified it."""

@@ -14,9 +14,12 @@ computes that point with CHOLMOD's supernodal factorisation and the symbolic ana
 sparsity pattern (:class:`converter.sparse.SpdSolver`):
 
 1. *Terms.* A scratch copy of the data runs MuJoCo's acceleration and constraint stages for the
-   step's controls with the tolerance raised out of reach, so its Newton solve stops at once but
-   every control-dependent term is MuJoCo's own: actuator forces, the Peck muscles' metric terms
-   (``efm_as``, ``efm_ca``) and the constraint impedances (``efc_D``) that depend on them.
+   step's controls with the tolerance raised out of reach and the CG solver, so its solves stop at
+   once but every control-dependent term is MuJoCo's own: actuator forces, the Peck muscles' metric
+   terms (``efm_as``, ``efm_ca``) and the constraint impedances (``efc_D``) that depend on them. (CG,
+   because MuJoCo 4.1 solves ``qacc_smooth`` under Newton by a direct Cholesky of M + S whatever the
+   tolerance, changelog 4.1.0 item 13: 7.3 ms of a 1.1 ms pass on jaw_hyoid_tongue; the terms are
+   the same to the last bit under both solvers, tested.)
 2. *Newton.* From a starting ``qacc`` (the previous step's solution, or the tracker's prediction):
    ``mj_constraintUpdate`` gives the constraint zones, forces and ``qfrc_constraint`` at that
    point; the Hessian is the metric with the rows in their quadratic zone; the gradient
@@ -24,10 +27,11 @@ sparsity pattern (:class:`converter.sparse.SpdSolver`):
    step that keeps every zone lands on the minimiser). Where a few rows changed zone (a contact
    closing or opening), the next step uses the new zones' Hessian through a Woodbury correction
    of the same factor. It stops when MuJoCo's own gradient test holds with a margin.
-3. *Hand-over.* The caller puts the result in ``qacc_warmstart`` and runs the real ``mj_step2``:
-   MuJoCo verifies it and returns at zero iterations. The step is MuJoCo's: if the presolve is
-   off in any way (a zone it got wrong, a term it missed), the certificate fails and MuJoCo's own
-   Newton iterations take over from that start, as for any warm start.
+3. *Hand-over.* The caller puts the result in ``qacc_warmstart`` and finishes the step with
+   :func:`step2_from_presolved`: MuJoCo verifies it and returns at zero iterations. The step is
+   MuJoCo's: if the presolve is off in any way (a zone it got wrong, a term it missed), the
+   certificate fails and MuJoCo's own Newton iterations take over from that start, as for any
+   warm start.
 
 The Hessian's factor is also the one the analytic derivative needs (``B = h A^-1 R' g E``,
 :mod:`converter.inverse.linearize`), so a refresh of ``B`` costs only its column solves.
@@ -46,6 +50,7 @@ element can cause it): the presolver then switches itself off.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -59,6 +64,48 @@ log = logging.getLogger(__name__)
 #: MuJoCo's tolerance on the scratch that only collects the step's terms: out of reach, so its
 #: solver stops at the first check.
 _NO_SOLVE_TOLERANCE = 1e10
+
+
+#: The warnings MuJoCo 4.1's iterative smooth solve raises under CG on flex models (the
+#: preconditioned M + K solve stopping under-converged, reported as a singular inertia).
+_CG_SMOOTH_WARNINGS = (int(mujoco.mjtWarning.mjWARN_INERTIA),)
+
+
+def step2_from_presolved(model: mujoco.MjModel, data: mujoco.MjData, reset: Callable[[], None]) -> bool:
+    """Finish the step in ``data`` (after ``mj_step1``, its ``qacc_warmstart`` a converged presolve)
+    at that start; True when MuJoCo certified it (zero iterations, ``qacc`` the warm start).
+
+    The step is first run under the CG solver: both solvers exit at zero iterations on the same
+    duality-gap certificate (Newton also asks for the gradient criterion, which a converged presolve
+    meets with a margin), and then ``qacc`` is the warm start under either, to the bit; but under
+    Newton MuJoCo 4.1 first solves ``qacc_smooth`` by a direct Cholesky of M + S (changelog 4.1.0
+    item 13), ~5 ms of a 6 ms certified ``mj_step2`` on jaw_hyoid_tongue, where CG's smooth solve is
+    iterative and its result unused (1.3 ms). The under-converged smooth CG raises
+    ``mjWARN_INERTIA``; it is kept from printing and from the counters. If the start is not
+    certified, ``reset()`` must put ``data`` back at its state before this call, and the step is
+    MuJoCo's own Newton solve from that start. Without constraint rows the step is MuJoCo's
+    smooth solve itself, run as it is.
+    """
+    if data.nefc == 0:  # no constraint solve: the step is the smooth solve, which must be MuJoCo's own
+        mujoco.mj_step2(model, data)
+        return False
+    warm = np.array(data.qacc_warmstart)
+    saved = [(int(data.warning[w].number), int(data.warning[w].lastinfo)) for w in _CG_SMOOTH_WARNINGS]
+    for w, (number, _) in zip(_CG_SMOOTH_WARNINGS, saved):
+        data.warning[w].number = max(number, 1)  # MuJoCo prints a warning only on its first count
+    solver = model.opt.solver
+    model.opt.solver = mujoco.mjtSolver.mjSOL_CG
+    try:
+        mujoco.mj_step2(model, data)
+    finally:
+        model.opt.solver = solver
+        for w, (number, lastinfo) in zip(_CG_SMOOTH_WARNINGS, saved):
+            data.warning[w].number, data.warning[w].lastinfo = number, lastinfo
+    if int(data.solver_niter[0]) == 0 and np.array_equal(np.asarray(data.qacc), warm):
+        return True
+    reset()
+    mujoco.mj_step2(model, data)
+    return False
 
 
 @dataclass
@@ -156,17 +203,17 @@ class StepPresolver:
         """A scratch copy of ``data`` (after ``mj_step1``) with every stage of ``mj_step2`` but the
         solve done for ``ctrl``: MuJoCo's actuation, smooth forces, metric terms and impedances.
 
-        The model's ``opt.tolerance`` is raised for the duration of this call and restored after it
-        (so do not step the same model from another thread meanwhile)."""
+        The model's ``opt.tolerance`` and ``opt.solver`` are changed for the duration of this call
+        and restored after it (so do not step the same model from another thread meanwhile)."""
         m, s = self.model, self._scratch
         mujoco.mj_copyData(s, m, data)
         s.ctrl[:] = ctrl
-        tolerance = m.opt.tolerance
-        m.opt.tolerance = _NO_SOLVE_TOLERANCE
+        tolerance, solver = m.opt.tolerance, m.opt.solver
+        m.opt.tolerance, m.opt.solver = _NO_SOLVE_TOLERANCE, mujoco.mjtSolver.mjSOL_CG
         try:
             mujoco.mj_forwardSkip(m, s, mujoco.mjtStage.mjSTAGE_VEL, 1)
         finally:
-            m.opt.tolerance = tolerance
+            m.opt.tolerance, m.opt.solver = tolerance, solver
         return s
 
     def presolve(self, data: mujoco.MjData, ctrl: np.ndarray, qacc0: np.ndarray) -> PresolveResult | None:

@@ -340,7 +340,7 @@ class Tracker:
                     # when MuJoCo certifies the start
                     d.qacc_warmstart[:] = self.linearizer.warm_start(d, a, lin)
                 J = self.linearizer.last_jacobian
-                mujoco.mj_step2(m, d)
+                self.linearizer.finish_step(d)
                 timing.n_certified += int(d.solver_niter[0] == 0)
                 if lin.B is not None:
                     self.linearizer.observe(d)

@@ -109,3 +109,77 @@ def test_a_presolve_mujoco_does_not_certify_is_switched_off(synth, steps):
         assert p.presolve(work, controls.ctrl(np.full(controls.n, 0.3)), work.qacc_warmstart) is not None
         p.record(uncertified)
     assert not p.enabled and p.presolve(work, controls.ctrl(np.full(controls.n, 0.3)), work.qacc_warmstart) is None
+
+
+@pytest.mark.parametrize("fixture", ["synth", "jaw"])
+def test_the_terms_pass_collects_what_a_newton_pass_would(fixture, request, steps):
+    """The terms scratch runs under CG (no direct smooth solve in MuJoCo 4.1); every term the
+    presolve reads is the one a Newton pass gives, and the model's options are restored."""
+    fx = request.getfixturevalue(fixture)
+    m, controls, d = fx[0], fx[1], fx[3]
+    work = steps.copy_data(m, d)
+    mujoco.mj_step1(m, work)
+    ctrl = controls.ctrl(np.full(controls.n, 0.3))
+    solver, tolerance = m.opt.solver, m.opt.tolerance
+    pre = StepPresolver(m, MetricAssembler(m), SpdSolver())
+    cg = steps.copy_data(m, pre.terms(work, ctrl))
+    assert (m.opt.solver, m.opt.tolerance) == (solver, tolerance)
+    newton = steps.copy_data(m, work)
+    newton.ctrl[:] = ctrl
+    m.opt.tolerance = 1e10
+    try:
+        mujoco.mj_forwardSkip(m, newton, mujoco.mjtStage.mjSTAGE_VEL, 1)
+    finally:
+        m.opt.tolerance = tolerance
+    assert m.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
+    for name in ("qfrc_smooth", "efm_c", "efm_ca", "efm_diag", "efm_K_val", "efm_ts", "efm_as", "M",
+                 "qfrc_actuator", "qfrc_passive"):
+        np.testing.assert_array_equal(np.asarray(getattr(cg, name)), np.asarray(getattr(newton, name)), name)
+    n = newton.nefc
+    assert cg.nefc == n
+    np.testing.assert_array_equal(cg.efc_D[:n], newton.efc_D[:n])
+    np.testing.assert_array_equal(cg.efc_aref[:n], newton.efc_aref[:n])
+
+
+@pytest.mark.parametrize("fixture", ["synth", "jaw"])
+def test_finishing_at_a_presolved_start_is_mujocos_newton_step(fixture, request, steps):
+    """step2_from_presolved gives MuJoCo's certified Newton step to the bit, leaves the warning
+    counters alone, and falls back to MuJoCo's own Newton solve from a start it cannot certify."""
+    from converter.inverse.presolve import step2_from_presolved
+
+    fx = request.getfixturevalue(fixture)
+    m, controls, d = fx[0], fx[1], fx[3]
+    rng = np.random.default_rng(5)
+    ctrl = controls.ctrl(np.clip(rng.uniform(0, 0.2, controls.n), 0, 1))
+    pre, _, newton, work = _presolved_vs_mujoco(m, d, ctrl, steps)
+    assert pre.converged and newton.solver_niter[0] == 0
+
+    def start(qacc):
+        x = steps.copy_data(m, work)
+        x.ctrl[:] = ctrl
+        x.qacc_warmstart[:] = qacc
+        return x
+
+    ours = start(pre.qacc)
+    warnings = [w.number for w in ours.warning]
+    certified = step2_from_presolved(m, ours, lambda: pytest.fail("a certified start must not be reset"))
+    assert certified == (work.nefc > 0)  # without constraint rows the step is MuJoCo's smooth solve
+    assert m.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
+    np.testing.assert_array_equal(ours.qvel, newton.qvel)
+    np.testing.assert_array_equal(ours.qpos, newton.qpos)
+    assert [w.number for w in ours.warning] == warnings
+
+    if work.nefc == 0:
+        return
+    far = pre.qacc + 50.0 * rng.standard_normal(m.nv)  # no certificate from here
+    reference, ours = start(far), start(far)
+    mujoco.mj_step2(m, reference)
+    resets = []
+
+    def reset():
+        resets.append(1)
+        mujoco.mj_copyData(ours, m, start(far))
+
+    assert not step2_from_presolved(m, ours, reset)
+    assert resets == [1] and reference.solver_niter[0] > 0
+    np.testing.assert_array_equal(ours.qvel, reference.qvel)
