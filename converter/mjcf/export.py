@@ -10,7 +10,7 @@ previous export)::
     DIR/assets/      one OBJ per bone, in its body frame
     DIR/README.md    what it is, units, frame, licence notice and citations
 
-MuJoCo 4.0.1 cannot write the Stable Neo-Hookean flex material (``elastic3d = 1``) to MJCF. The XML
+MuJoCo (4.0 and 4.1) cannot write the Stable Neo-Hookean flex material (``elastic3d = 1``) to MJCF. The XML
 therefore stores the same Young's modulus, Poisson ratio and damping, and ``model.json`` records
 ``elastic3d`` per flex: :func:`load_model` re-applies it (as does ``model.mjb``). Loading
 ``model.xml`` with plain ``MjModel.from_xml_path`` gives the same structure (nq, nv, nu) with the
