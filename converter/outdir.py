@@ -31,6 +31,7 @@ import logging
 import os
 import secrets
 import shutil
+import tempfile
 import time
 import tomllib
 from collections.abc import Iterable, Iterator
@@ -182,6 +183,10 @@ class OutputFolder:
             raise self._error(f"cannot be created: {ancestor} is a file, not a folder")
         if not os.access(ancestor, os.W_OK | os.X_OK):
             raise self._error(f"cannot be created: {ancestor} is not writable")
+        try:  # os.access trusts root and ignores read-only or virtual file systems: try it
+            os.rmdir(tempfile.mkdtemp(prefix=".frankmj-probe-", dir=ancestor))
+        except OSError as exc:
+            raise self._error(f"cannot be created in {ancestor} ({exc.strerror or exc})") from None
 
     def _check_existing(self) -> None:
         """Refuse an existing non-empty ``path`` that is foreign (unless ``force``)."""
@@ -207,11 +212,15 @@ class OutputFolder:
     def stage(self) -> Path:
         """Create the staging folder (and missing parents of the output) and return it."""
         missing = [p for p in [self.path.parent, *self.path.parent.parents] if not p.exists()]
-        for p in reversed(missing):
-            p.mkdir()
-            self._created.append(p)
         staging = self.path.with_name(f".{self.path.name}.frankmj-staging-{secrets.token_hex(4)}")
-        staging.mkdir(mode=0o777)  # the umask applies
+        try:
+            for p in reversed(missing):
+                p.mkdir()
+                self._created.append(p)
+            staging.mkdir(mode=0o777)  # the umask applies
+        except OSError as exc:
+            self.discard()
+            raise self._error(f"cannot be created ({exc.strerror or exc})") from None
         self._staging = staging
         return staging
 

@@ -101,6 +101,8 @@ BAD: list[tuple[str, Callable, str]] = [
      "output of 'frankmj simulate'"),
     ("export-library-folder-force", lambda p: _export(p, os.environ["FRANKMJ_ARTISYNTH_DIR"]) + ["--force"], "input"),
     ("simulate-out-under-file", lambda p: _sim(p, _file(p) / "sub"), "is a file"),
+    # a file system nobody can create folders in, though os.access says root may (Linux /proc)
+    ("simulate-out-on-proc", lambda p: _sim(p, Path("/proc") / "frankmj-out"), "cannot be created"),
     ("simulate-out-is-model", lambda p: _sim(p, p.model, "--force"), "is an input"),
     ("simulate-out-holds-model", lambda p: _sim(p, p.root, "--force"), "input"),
     ("simulate-out-holds-scenario", lambda p: _sim(p, p.scenario.parent, "--force"), "holds an input"),
@@ -213,7 +215,7 @@ def test_bad_subject_input_is_one_line_and_changes_nothing(place, refused, subje
 
 
 def test_bad_input_cases_counted():
-    assert len(BAD) + len(BAD_SUBJECT) == 55
+    assert len(BAD) + len(BAD_SUBJECT) == 56
 
 
 # -- positive behaviour ----------------------------------------------------------------------------
