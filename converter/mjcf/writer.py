@@ -1,7 +1,10 @@
 """Template -> ``mujoco.MjSpec``: rigid bodies, TMJ, hyoid spring, flex soft tissue, tendon muscles.
 
 The writer loads ``mjcf_templates/base.xml`` (options, defaults, visual, lights, cameras) and
-extends it with :class:`mujoco.MjSpec` calls; no XML text is assembled by hand.
+extends it with :class:`mujoco.MjSpec` calls; no XML text is assembled by hand. Its helpers:
+:mod:`~converter.mjcf.options` (options, the ``model.json`` index, names), :mod:`~converter.mjcf.joints`
+(TMJ, hyoid, jointed parts), :mod:`~converter.mjcf.soft` (flexes and their node bodies, in the dof
+order of :mod:`~converter.mjcf.dof_order`), :mod:`~converter.mjcf.muscles`, :mod:`~converter.mjcf.contacts`.
 
 How each part of the template is realised (SI units, Badin frame):
 
@@ -38,134 +41,47 @@ How each part of the template is realised (SI units, Badin frame):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from converter.errors import InputError
 from converter.mjcf import contacts as mj_contacts
-from converter.mjcf import dof_order
-from converter.mjcf import material as mj_material
 from converter.mjcf import muscles as mj_muscles
-from converter.mjcf.tetsplit import TetSplit, split_to_tets
-from converter.registration.elements import degenerate
+from converter.mjcf.joints import (  # noqa: F401  (re-exported)
+    BITE_SPHERE_RADIUS,
+    SpringBushing,
+    add_hyoid_joints,
+    add_jaw_joints,
+    add_part_joint,
+    quat_from_matrix,
+    spring_bushing,
+)
+from converter.mjcf.options import (  # noqa: F401  (re-exported: the writer's public names)
+    MAX_TIMESTEP,
+    MIN_TIMESTEP,
+    NEWTON_ITERATIONS,
+    NODE_BODY,
+    VERTEX_BODY,
+    VERTEX_SITE,
+    ModelIndex,
+    WriterOptions,
+    check_timestep,
+)
+from converter.mjcf.soft import add_flex, add_node_bodies, flex_tets, node_body_order, plan_soft_part  # noqa: F401
 from converter.template.model import (
     BodyPoint,
     EmbeddedPoint,
     NodePoint,
     PartJoint,
     RigidPart,
-    SoftPart,
     Template,
     WorldPoint,
 )
 
 BASE_SCENE = Path(__file__).resolve().parents[2] / "mjcf_templates" / "base.xml"
-
-BITE_SPHERE_RADIUS = 0.001  # m
-JAW_HINGE_RANGE = (-0.6, 0.25)  # rad about +y from the rest pose (positive closes); bite planes stop closing
-JAW_TRAVEL_RANGE = (-0.012, 0.0)  # m of world-x condyle travel: forward up to the end of the guide
-VERTEX_SITE = "{part}_n{node}"
-VERTEX_BODY = "{part}_v{node}"
-NODE_BODY = "{part}_s{node}"
-CONTACT_STOP = (4, 16)  # contype/conaffinity bits of the two bite stops (one per side: a plane must not
-# stop the other side's point, which lies 0.6-0.7 mm below it at rest; bit 8 is the tongue's)
-_AXES = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
 ARENA_BASE, ARENA_BODIES, ARENA_PER_BODY = 512 << 20, 5000, 48 << 10  # bytes, bodies, bytes per extra body
-# Solver iteration cap when an always-active equality row (the TMJ guide) is present, so that every
-# step is a Newton solve (1-3 iterations in every scenario; the same end postures to 1e-4 mm for caps
-# 4-100). In MuJoCo 4.0.1 the cap also bounded the block-preconditioned CG that seeded Newton with
-# qacc_smooth, which at the default 100 ran 100 unconverged iterations every step (~22 % of it); 4.1
-# solves qacc_smooth by a direct Cholesky under Newton (changelog 4.1.0 item 13), so the cap now only
-# stops a Newton solve that would not converge (counted by `frankmj simulate`).
-NEWTON_ITERATIONS = 10
-
-
-@dataclass
-class WriterOptions:
-    """Choices of the MJCF writer.
-
-    ``soft_parts``: which soft parts to include (None = all in the template). ``elastic3d``: 1 for
-    MuJoCo's Stable Neo-Hookean material (robust at large strain; not writable to XML, see
-    :mod:`converter.mjcf.export`), 0 for Saint Venant-Kirchhoff. ``contacts``: frictionless
-    tongue-maxilla/jaw contact through convex bone patches (:mod:`converter.mjcf.contacts`).
-    ``iterations``: MuJoCo's solver iteration cap; None = :data:`NEWTON_ITERATIONS` when the model has
-    the TMJ guide equality (so every step is a Newton solve), MuJoCo's default otherwise.
-    ``dof_order``, ``dof_direction``: how the node bodies are ordered (:mod:`converter.mjcf.dof_order`;
-    ``"file"`` keeps node-file order, as frankmj did before MuJoCo 4.1).
-    """
-
-    timestep: float = 0.005
-    soft_parts: tuple[str, ...] | None = None
-    elastic3d: int = 1
-    vertex_radius: float = 0.0005
-    include_disabled_muscles: bool = False
-    contacts: bool = True
-    iterations: int | None = None
-    dof_order: str = "amd"
-    dof_direction: str = "reversed"
-
-    def __post_init__(self) -> None:
-        self.timestep = check_timestep(self.timestep)
-        if self.dof_order not in dof_order.ORDER_METHODS:
-            raise InputError(f"dof order {self.dof_order!r}: choose from {', '.join(dof_order.ORDER_METHODS)}")
-        if self.dof_direction not in dof_order.DIRECTIONS:
-            raise InputError(f"dof direction {self.dof_direction!r}: choose from {', '.join(dof_order.DIRECTIONS)}")
-
-
-MAX_TIMESTEP = 0.05  # s: beyond this the discrete step's damping swamps the dynamics (0.75 mm at 20 ms)
-MIN_TIMESTEP = 1e-4  # s: 50x finer than the exported 5 ms; below it a run takes hours per simulated second
-
-
-def check_timestep(dt: float, what: str = "timestep") -> float:
-    """``dt`` in seconds if it is a usable MuJoCo step for these models, else :class:`InputError`.
-
-    From :data:`MIN_TIMESTEP` to :data:`MAX_TIMESTEP`; values above 1 s are taken for milliseconds by
-    mistake and named so.
-    """
-    try:
-        dt = float(dt)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be a number of seconds, got {dt!r}") from None
-    if not np.isfinite(dt) or dt <= 0:
-        raise InputError(f"{what} must be a positive number of seconds, got {dt}")
-    if dt > MAX_TIMESTEP:
-        hint = f" (is {dt:g} in milliseconds? frankmj uses seconds: {dt / 1000:g} s)" if dt >= 1 else ""
-        raise InputError(f"{what} {dt:g} s is larger than {MAX_TIMESTEP} s{hint}")
-    if dt < MIN_TIMESTEP:
-        raise InputError(f"{what} {dt:g} s is smaller than {MIN_TIMESTEP:g} s (a run would take hours per simulated "
-                         "second; models are written with 0.005 s)")
-    return dt
-
-
-@dataclass
-class ModelIndex:
-    """What the writer created, by template name (serialised to ``model.json``)."""
-
-    bodies: dict[str, str] = field(default_factory=dict)
-    flexes: dict[str, dict] = field(default_factory=dict)
-    muscles: dict[str, dict] = field(default_factory=dict)
-    exciters: dict[str, dict[str, float]] = field(default_factory=dict)
-    markers: dict[str, str] = field(default_factory=dict)
-    joints: dict[str, list[str]] = field(default_factory=dict)
-    ligaments: dict[str, str] = field(default_factory=dict)
-    tmj: dict = field(default_factory=dict)
-    mass_damping: dict[str, float] = field(default_factory=dict)
-    dof_order: dict = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-
-    def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
-
-
-def _quat(R: np.ndarray) -> list[float]:
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    return [float(w), float(x), float(y), float(z)]
-
 
 def _add_mesh(spec: mujoco.MjSpec, name: str, part: RigidPart) -> str:
     mesh = spec.add_mesh(name=name)
@@ -182,7 +98,7 @@ def _rigid_body(spec: mujoco.MjSpec, part: RigidPart, index: ModelIndex, parent:
         geom_name = part.name
     else:
         rel = part.pose if parent_pose is None else np.linalg.inv(parent_pose) @ part.pose
-        body = (parent or spec.worldbody).add_body(name=part.name, pos=rel[:3, 3].tolist(), quat=_quat(rel[:3, :3]))
+        body = (parent or spec.worldbody).add_body(name=part.name, pos=rel[:3, 3].tolist(), quat=quat_from_matrix(rel[:3, :3]))
         body.explicitinertial = True
         body.mass = part.mass
         body.ipos = part.com.tolist()
@@ -193,169 +109,9 @@ def _rigid_body(spec: mujoco.MjSpec, part: RigidPart, index: ModelIndex, parent:
     g.classname = spec.find_default("bone")
     if part.fixed:
         g.pos = part.pose[:3, 3].tolist()
-        g.quat = _quat(part.pose[:3, :3])
+        g.quat = quat_from_matrix(part.pose[:3, :3])
     index.bodies[part.name] = "world" if part.fixed else part.name
     return body
-
-
-def _add_jaw_joints(spec: mujoco.MjSpec, jaw: mujoco.MjsBody, template: Template, index: ModelIndex) -> None:
-    part = template.rigid["jaw"]
-    joint = template.jaw_joint
-    R = part.pose[:3, :3]
-    condyles = np.array([g.point for g in joint.guides])
-    centre = condyles.mean(axis=0)
-    names = ["jaw_protrusion", "jaw_depression", "jaw_hinge"]
-    jaw.add_joint(name=names[0], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(R.T @ [1.0, 0, 0]).tolist(),
-                  pos=centre.tolist(), range=list(JAW_TRAVEL_RANGE), damping=part.damping[0])
-    jaw.add_joint(name=names[1], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(R.T @ [0, 0, 1.0]).tolist(),
-                  pos=centre.tolist(), damping=part.damping[0])
-    jaw.add_joint(name=names[2], type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0], pos=centre.tolist(),
-                  range=list(JAW_HINGE_RANGE), damping=part.damping[1])
-    a1, a2, a3 = joint.guides[0].coefficients
-    eq = spec.add_equality(name="tmj_guide", type=mujoco.mjtEq.mjEQ_JOINT, name1=names[1], name2=names[0])
-    eq.data[:5] = [0.0, -a1, a2, -a3, 0.0]
-    eq.solref = [0.005, 1.0]
-    bites = [p for p in joint.planes if p.enabled and "BITE" in p.name]
-    if len(bites) > len(CONTACT_STOP):
-        raise InputError(f"jaw joint: {len(bites)} bite planes, the writer supports {len(CONTACT_STOP)}")
-    for plane, bit in zip(bites, CONTACT_STOP):
-        jaw.add_geom(name=f"{plane.name.lower()}_point", type=mujoco.mjtGeom.mjGEOM_SPHERE,
-                     size=[BITE_SPHERE_RADIUS, 0, 0], pos=plane.point.tolist(),
-                     contype=bit, conaffinity=0, mass=0, group=3, rgba=[0.2, 0.8, 0.2, 0.3])
-        n = plane.normal / np.linalg.norm(plane.normal)
-        z = n
-        x = np.cross([0.0, 1.0, 0.0], z)
-        x /= np.linalg.norm(x)
-        y = np.cross(z, x)
-        spec.worldbody.add_geom(name=f"{plane.name.lower()}_plane", type=mujoco.mjtGeom.mjGEOM_PLANE,
-                                size=[0.01, 0.01, 0.001], pos=(plane.origin - BITE_SPHERE_RADIUS * n).tolist(),
-                                quat=_quat(np.column_stack([x, y, z])), contype=0, conaffinity=bit,
-                                group=3, rgba=[0.2, 0.8, 0.2, 0.3])
-    index.joints["jaw"] = names
-    index.tmj = {
-        "guides": [{"name": g.name, "point_local": g.point.tolist(), "origin": g.origin.tolist(),
-                    "coefficients": list(g.coefficients), "s_max": g.s_max} for g in joint.guides],
-        "realisation": "symmetric: slides x,z + hinge y at the bicondylar midpoint; joint equality z = f(-x)",
-        "equality": "tmj_guide",
-    }
-
-
-def _add_hyoid_joints(hyoid: mujoco.MjsBody, template: Template, index: ModelIndex) -> None:
-    part = template.rigid["hyoid"]
-    spring = template.springs.get("hyoid_maxilla")
-    k = spring.stiffness if spring else 0.0
-    kr = spring.rot_stiffness if spring else 0.0
-    R = part.pose[:3, :3]
-    names = []
-    for ax, label in zip(np.eye(3), "xyz"):
-        names.append(f"hyoid_{label}")
-        hyoid.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(R.T @ ax).tolist(),
-                        stiffness=k, damping=part.damping[0])
-    names.append("hyoid_rotation")
-    hyoid.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_BALL, pos=part.com.tolist(),
-                    stiffness=kr, damping=part.damping[1])
-    index.joints["hyoid"] = names
-
-
-def _in_plane_axes(normal: np.ndarray) -> list[tuple[str, np.ndarray]]:
-    """The two world axes (label, unit vector) of the plane normal to ``normal`` (which must be a world axis)."""
-    axes = [(label, ax) for label, ax in zip("xyz", np.eye(3)) if abs(float(np.dot(ax, normal))) < 1e-9]
-    if len(axes) != 2:
-        raise InputError(f"planar joint normal {np.round(normal, 6).tolist()} is not a world axis")
-    return axes
-
-
-@dataclass(frozen=True)
-class SpringBushing:
-    """The exact linearisation at rest of zero-rest-length springs between a part and its parent.
-
-    Springs of stiffness k_i (N/m) and damping d_i (N s/m) between coincident points p_i give, for a
-    small translation u and rotation theta about the stiffness-weighted centroid ``centre`` c, the
-    energy 1/2 sum k_i |u + theta x (p_i - c)|^2 = 1/2 K |u|^2 + 1/2 theta^T K_r theta (no coupling, by
-    the choice of c), K = sum k_i, K_r = sum k_i (|r_i|^2 I - r_i r_i^T), r_i = p_i - c. ``axes``
-    (3x3, columns, world at rest) are the principal axes of K_r and ``k_rotation`` its eigenvalues
-    (N m/rad); the damping likewise (N s/m; N m s/rad on the same axes).
-    """
-
-    centre: np.ndarray
-    k_linear: float
-    d_linear: float
-    axes: np.ndarray
-    k_rotation: np.ndarray
-    d_rotation: np.ndarray
-
-
-def spring_bushing(template: Template, joint: PartJoint) -> SpringBushing:
-    """The :class:`SpringBushing` of the ligaments ``joint.springs`` (zero rest length, ends on the
-    joint's part and parent at coincident rest points, within 0.1 mm)."""
-    pts, k, d = [], [], []
-    for name in joint.springs:
-        lig = template.ligaments[name]
-        ends = [template.rigid[a.part].pose[:3, :3] @ a.local + template.rigid[a.part].pose[:3, 3] for a in lig.ends]
-        if lig.rest_length > 1e-4 or np.linalg.norm(ends[0] - ends[1]) > 1e-4:
-            raise InputError(f"joint {joint.name}: ligament {name} is not a zero-length spring")
-        pts.append(0.5 * (ends[0] + ends[1]))
-        k.append(lig.stiffness)
-        d.append(lig.damping)
-    P, kk, dd = np.asarray(pts), np.asarray(k), np.asarray(d)
-    c = (kk[:, None] * P).sum(axis=0) / kk.sum()
-    r = P - c
-
-    def rotational(w: np.ndarray) -> np.ndarray:
-        return sum(wi * (ri @ ri * np.eye(3) - np.outer(ri, ri)) for wi, ri in zip(w, r))
-
-    lam, axes = np.linalg.eigh(rotational(kk))
-    d_rot = np.einsum("ji,jk,ki->i", axes, rotational(dd), axes)
-    return SpringBushing(c, float(kk.sum()), float(dd.sum()), axes, lam, d_rot)
-
-
-def _add_part_joint(body: mujoco.MjsBody, part: RigidPart, joint: PartJoint, template: Template,
-                    index: ModelIndex) -> None:
-    """A part's :class:`PartJoint` as MuJoCo joints of its body (frames and axes at the rest pose).
-
-    A free joint held by zero-length springs (``joint.springs``) becomes three slides and three
-    hinges about the principal axes of its :func:`spring_bushing`, with that stiffness and damping:
-    as tendons, zero-rest-length springs have no direction at rest, and the 0.6 g arytenoids rang
-    at the step frequency (period 2 dt, 1.5 mrad) instead of settling."""
-    R, inv = part.pose[:3, :3], np.linalg.inv(part.pose)
-    origin = (inv[:3, :3] @ joint.origin + inv[:3, 3]).tolist()
-    lin, rot = joint.damping
-    names: list[str] = []
-
-    def slide(label: str, axis: np.ndarray, stiffness: float = 0.0, damping: float = 0.0) -> None:
-        names.append(f"{joint.name}_{label}")
-        body.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(R.T @ axis).tolist(),
-                       stiffness=stiffness, damping=lin + damping)
-
-    if joint.kind == "hinge":
-        names.append(joint.name)
-        j = body.add_joint(name=joint.name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=(R.T @ joint.axis).tolist(),
-                           pos=origin, damping=rot)
-        if joint.range is not None:
-            j.range = list(joint.range)
-    elif joint.kind == "planar":
-        for label, axis in _in_plane_axes(np.asarray(joint.axis, float)):
-            slide(label, axis)
-        names.append(f"{joint.name}_rotation")
-        body.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_HINGE, axis=(R.T @ joint.axis).tolist(),
-                       pos=origin, damping=rot)
-    elif joint.kind == "free" and joint.springs:
-        bushing = spring_bushing(template, joint)
-        for label, axis in zip("xyz", np.eye(3)):
-            slide(label, axis, bushing.k_linear, bushing.d_linear)
-        centre = (inv[:3, :3] @ bushing.centre + inv[:3, 3]).tolist()
-        for i, (axis, k, c) in enumerate(zip(bushing.axes.T, bushing.k_rotation, bushing.d_rotation)):
-            names.append(f"{joint.name}_r{i}")
-            body.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_HINGE, axis=(R.T @ axis).tolist(), pos=centre,
-                           stiffness=float(k), damping=rot + float(c))
-    elif joint.kind == "free":
-        for label, axis in zip("xyz", np.eye(3)):
-            slide(label, axis)
-        names.append(f"{joint.name}_rotation")
-        body.add_joint(name=names[-1], type=mujoco.mjtJoint.mjJNT_BALL, pos=origin, damping=rot)
-    else:
-        raise InputError(f"joint {joint.name}: unknown kind {joint.kind!r}")
-    index.joints[part.name] = names
 
 
 def _add_rigid_bodies(spec: mujoco.MjSpec, template: Template, index: ModelIndex) -> dict[str, mujoco.MjsBody]:
@@ -375,7 +131,7 @@ def _add_rigid_bodies(spec: mujoco.MjSpec, template: Template, index: ModelIndex
             bodies[part.name] = _rigid_body(spec, part, index, bodies.get(parent) if parent else None,
                                             template.rigid[parent].pose if parent else None)
             if joint is not None and not part.fixed:
-                _add_part_joint(bodies[part.name], part, joint, template, index)
+                add_part_joint(bodies[part.name], part, joint, template, index)
         pending = [p for p in pending if p.name not in bodies]
     return bodies
 
@@ -398,169 +154,6 @@ def _add_ligaments(spec: mujoco.MjSpec, template: Template, owners: dict, cache:
         if lig.damping > 0:
             tendon.damping = [float(lig.damping), 0.0, 0.0]
         index.ligaments[name] = name
-
-
-def _lumped_masses(nodes: np.ndarray, tets: np.ndarray, density: float) -> np.ndarray:
-    a, b, c, d = (nodes[tets[:, i]] for i in range(4))
-    vol = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0
-    m = np.zeros(len(nodes))
-    np.add.at(m, tets.ravel(), np.repeat(density * vol / 4.0, 4))
-    return m
-
-
-def _add_node_bodies(spec: mujoco.MjSpec, parts: dict[str, SoftPart], order: Sequence[tuple[str, int]],
-                     nodes: dict[str, np.ndarray], masses: dict[str, np.ndarray]) -> None:
-    """Add a node body per free node, in ``order`` (the dof order, :mod:`converter.mjcf.dof_order`).
-
-    A node body carries the lumped mass and three world-axis slides whose damping realises
-    mass-proportional Rayleigh damping (alpha m); the flex vertex is its jointless child body (with
-    the node's site), because MuJoCo refuses joint damping on a flex vertex body itself. (MjSpec
-    appends are O(1) from MuJoCo 4.1, changelog item 26: the face's ~35k node elements are added
-    directly.)
-    """
-    for part_name, n in order:
-        alpha = parts[part_name].material.rayleigh_alpha
-        mass = max(float(masses[part_name][n]), 1e-7)
-        body = spec.worldbody.add_body(pos=nodes[part_name][n].tolist(), explicitinertial=True, mass=mass,
-                                       ipos=[0.0, 0.0, 0.0], inertia=[mass * 1e-6] * 3)
-        body.name = NODE_BODY.format(part=part_name, node=n)
-        for ax, label in zip(_AXES, "xyz"):
-            joint = body.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax, damping=alpha * mass)
-            joint.name = f"{body.name}_{label}"
-        vertex = body.add_body()
-        vertex.name = VERTEX_BODY.format(part=part_name, node=n)
-        vertex.add_site().name = VERTEX_SITE.format(part=part_name, node=n)
-
-
-def flex_tets(name: str, split: TetSplit) -> tuple[np.ndarray, str | None]:
-    """The tets of ``split`` a flex can start from, and a note naming those dropped (or None).
-
-    A flex must not start inverted or flat: a flat tet gets a stiffness ~1/volume (1e41 N/m for the
-    FRANK soft palate's flat source tet, mean ratio 5e-9), which freezes its vertices and ruins the
-    conditioning of every step. Dropped: non-positive tets (the rare element with no positive split,
-    one distorted face wedge), tets with mean ratio <= 1e-9, and degenerate ones by the project's
-    one rule (:func:`converter.registration.elements.degenerate`, 1e-6 of the median volume).
-
-    Raises:
-        InputError: the dropped tets hold more than 0.01 % of the part's volume.
-    """
-    bad = (split.tet_volume <= 0) | (split.tet_eta <= 1e-9) | degenerate(split.tet_volume)
-    if not bad.any():
-        return split.tets, None
-    lost = float(np.abs(split.tet_volume[bad]).sum() / np.abs(split.tet_volume).sum())
-    if lost > 1e-4:
-        raise InputError(f"soft part '{name}': {int(bad.sum())} tets of the simulation split are "
-                         f"inverted or flat ({lost:.2%} of the volume)")
-    return split.tets[~bad], (f"{name}: dropped {int(bad.sum())} inverted or flat tets of degenerate or "
-                              f"distorted source elements ({lost:.1e} of the volume)")
-
-
-@dataclass
-class _SoftPlan:
-    """A soft part's simulation mesh before it enters the spec: tets, nodes, lumped masses, and the
-    body that owns each node (bones and the world for attached and fixed nodes)."""
-
-    part: SoftPart
-    split: TetSplit
-    tets: np.ndarray
-    nodes: np.ndarray
-    masses: np.ndarray
-    owner: dict[int, tuple[str, np.ndarray]]
-    verts: np.ndarray
-    free: list[int]
-
-
-def _plan_soft_part(template: Template, part: SoftPart, index: ModelIndex) -> _SoftPlan:
-    """Split a soft part into tets and find which nodes are attached (see :func:`flex_tets`)."""
-    split = split_to_tets(part.nodes, part.cells)
-    tets, note = flex_tets(part.name, split)
-    if note:
-        index.notes.append(note)
-    nodes = split.all_nodes(part.nodes)  # Steiner points, if any, follow the input nodes
-    masses = _lumped_masses(nodes, tets, part.material.density)
-    owner: dict[int, tuple[str, np.ndarray]] = {}
-    for att in template.attachments.values():
-        if att.part != part.name:
-            continue
-        if att.kind == "rigid":
-            body = template.rigid[att.target]
-            name = "world" if body.fixed else att.target
-            local = att.local if not body.fixed else (body.pose[:3, :3] @ att.local.T).T + body.pose[:3, 3]
-            for n, p in zip(att.nodes, local):
-                owner[int(n)] = (name, np.asarray(p))
-        elif att.kind == "fixed":
-            for n in att.nodes:
-                owner[int(n)] = ("world", part.nodes[int(n)].copy())
-    verts = np.unique(tets)
-    free = [int(n) for n in verts if int(n) not in owner]
-    return _SoftPlan(part, split, tets, nodes, masses, owner, verts, free)
-
-
-def _node_body_order(template: Template, plans: dict[str, _SoftPlan], opts: WriterOptions,
-                     index: ModelIndex) -> list[tuple[str, int]]:
-    """The free nodes of every soft part in dof order (:mod:`converter.mjcf.dof_order`)."""
-    keys = [(name, n) for name, plan in plans.items() for n in plan.free]
-    gid = {key: i for i, key in enumerate(keys)}
-    groups: list[np.ndarray] = []
-    for name, plan in plans.items():
-        lookup = np.full(len(plan.nodes), -1, np.int64)
-        for n in plan.free:
-            lookup[n] = gid[(name, n)]
-        groups.extend(dof_order.element_groups(plan.tets, lookup))
-    for att in template.attachments.values():  # the FE-FE connect equalities
-        if att.kind == "embedded" and att.part in plans and att.target in plans and att.embedding:
-            for node, emb in zip(att.nodes, att.embedding):
-                k = int(emb.nodes[int(np.argmax(emb.weights))])
-                groups.append(np.array([gid.get((att.part, int(node)), -1), gid.get((att.target, k), -1)]))
-    for m in template.muscles.values():  # tendon segments between two node bodies
-        for f in m.fascicles:
-            ends = [gid.get((a.part, a.node), -1) if isinstance(a, NodePoint) else -1 for a in f]
-            groups.extend(np.array(pair) for pair in zip(ends[:-1], ends[1:]))
-    order = dof_order.vertex_order(dof_order.coupling_graph(len(keys), groups), opts.dof_order,
-                                   opts.dof_direction)
-    index.dof_order = order.summary()
-    return [keys[i] for i in order.body_order]
-
-
-def _add_flex(spec: mujoco.MjSpec, plan: _SoftPlan, opts: WriterOptions,
-              index: ModelIndex) -> dict[int, tuple[str, np.ndarray]]:
-    """Add one planned soft part as a flex; returns node -> (body name, body-local position) for every node."""
-    part, owner, verts, tets = plan.part, dict(plan.owner), plan.verts, plan.tets
-    vmap = {int(n): i for i, n in enumerate(verts)}
-    for n in plan.free:
-        owner[n] = (VERTEX_BODY.format(part=part.name, node=n), np.zeros(3))
-    vertbody = [owner[int(n)][0] for n in verts]
-    vert = np.concatenate([owner[int(n)][1] for n in verts]).tolist()
-    el = mj_material.flex_elasticity(_constitutive(part), elastic3d=opts.elastic3d)
-    flex = spec.add_flex(name=part.name, dim=3, radius=opts.vertex_radius, vertbody=vertbody, vert=vert,
-                         elem=np.vectorize(vmap.get)(tets).ravel().tolist(), young=el.young,
-                         poisson=el.poisson, damping=el.damping, contype=0, conaffinity=0)
-    flex.rgba = [0.85, 0.45, 0.45, 1.0]
-    flex.elastic3d = opts.elastic3d
-    index.flexes[part.name] = {
-        "flex": part.name,
-        "n_tets": len(tets),
-        "vertex_nodes": verts.tolist(),
-        "vertex_bodies": vertbody,
-        "node_sites": {str(n): VERTEX_SITE.format(part=part.name, node=n) for n in verts if owner[int(n)][0].startswith(part.name + "_v")},
-        "young": el.young, "poisson": el.poisson, "damping": el.damping,
-        "elastic3d": opts.elastic3d,
-        "split": plan.split.summary() if hasattr(plan.split, "summary") else {},
-    }
-    if part.material.rayleigh_alpha:
-        index.mass_damping[part.name] = part.material.rayleigh_alpha  # realised as node-body slide damping
-    return owner
-
-
-def _constitutive(part: SoftPart) -> mj_material.Material:
-    """The template material of a soft part as the material module's constitutive law."""
-    m = part.material
-    if m.kind == "linear":
-        return mj_material.LinearElastic(part.name, young=m.young, poisson=m.poisson, density=m.density,
-                                         alpha=m.rayleigh_alpha, beta=m.rayleigh_beta)
-    return mj_material.MooneyRivlin(part.name, c10=m.c10, c20=m.c20, c01=m.c01, bulk=m.bulk_modulus,
-                                    incompressible=m.incompressible, density=m.density,
-                                    alpha=m.rayleigh_alpha, beta=m.rayleigh_beta)
 
 
 def _site_for(spec: mujoco.MjSpec, anchor, template: Template, owners: dict, cache: dict) -> str:
@@ -741,7 +334,7 @@ def _add_skins(spec: mujoco.MjSpec, template: Template, owners: dict, index: Mod
             pose = _rest_pose(template, owners, bone)
             names.append(bone)
             bindpos.extend(pose[:3, 3].tolist())
-            bindquat.extend(_quat(pose[:3, :3]))
+            bindquat.extend(quat_from_matrix(pose[:3, :3]))
             ids = sorted(acc)
             vertid.append(ids)
             vertweight.append([acc[v] / total[v] for v in ids])
@@ -780,18 +373,18 @@ def build_spec(template: Template, opts: WriterOptions | None = None) -> tuple[m
     index = ModelIndex()
     bodies = _add_rigid_bodies(spec, template, index)
     if "jaw" in bodies and template.jaw_joint is not None:
-        _add_jaw_joints(spec, bodies["jaw"], template, index)
+        add_jaw_joints(spec, bodies["jaw"], template, index)
     if "hyoid" in bodies:
-        _add_hyoid_joints(bodies["hyoid"], template, index)
+        add_hyoid_joints(bodies["hyoid"], template, index)
     soft = opts.soft_parts if opts.soft_parts is not None else tuple(template.soft)
     for name in soft:
         if name not in template.soft:
             raise InputError(f"soft part '{name}' is not in template '{template.name}'")
-    plans = {name: _plan_soft_part(template, template.soft[name], index) for name in soft}
-    node_order = _node_body_order(template, plans, opts, index)
-    _add_node_bodies(spec, {n: p.part for n, p in plans.items()}, node_order,
+    plans = {name: plan_soft_part(template, template.soft[name], index) for name in soft}
+    node_order = node_body_order(template, plans, opts, index)
+    add_node_bodies(spec, {n: p.part for n, p in plans.items()}, node_order,
                      {n: p.nodes for n, p in plans.items()}, {n: p.masses for n, p in plans.items()})
-    owners = {name: _add_flex(spec, plan, opts, index) for name, plan in plans.items()}
+    owners = {name: add_flex(spec, plan, opts, index) for name, plan in plans.items()}
     if opts.contacts and "tongue" in owners:
         mj_contacts.add_tongue_contacts(spec, template, index.notes)
     _add_embedded_attachments(spec, template, owners, index)
