@@ -30,6 +30,7 @@ import hashlib
 import json
 import logging
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import mujoco
@@ -102,7 +103,14 @@ def write_model_folder(template: Template, out_dir: str | Path | OutputFolder, o
 
 
 def write_model_files(template: Template, folder: Path, opts: WriterOptions | None = None) -> None:
-    """Write the files of the model folder into the existing empty ``folder`` (no checks, not atomic)."""
+    """Write the files of the model folder into the existing empty ``folder`` (no checks, not atomic).
+
+    MuJoCo compiles the model three times here: for ``model.mjb`` (with the SNH material), inside
+    ``to_xml`` (with the XML's material) and for the reload check of ``model.xml``; each is ~30 s on
+    the full template. The binary's compile runs in a second thread beside the other two (MuJoCo
+    releases the GIL while it compiles; two separate specs), which saves one of the three on a
+    machine with two cores.
+    """
     opts = opts or WriterOptions()
     assets = folder / "assets"
     assets.mkdir()
@@ -110,16 +118,19 @@ def write_model_files(template: Template, folder: Path, opts: WriterOptions | No
         _write_obj(assets / f"{part.name}.obj", part.mesh.vertices, part.mesh.faces)
     spec, index = build_spec(template, opts)
     spec.meshdir = str(assets)
-    model = spec.compile()
-    mujoco.mj_saveModel(model, str(folder / "model.mjb"), None)
-    for flex in spec.flexes:
+    xml_spec = spec.copy()
+    for flex in xml_spec.flexes:
         flex.elastic3d = 0  # MJCF cannot store SNH; model.json records it (see module docstring)
-    spec.meshdir = "assets"
-    spec.modelfiledir = str(folder) + os.sep  # to_xml recompiles: relative mesh paths resolve from here
-    xml = spec.to_xml()
-    (folder / "model.xml").write_text(xml, encoding="utf-8")
+    xml_spec.meshdir = "assets"
+    xml_spec.modelfiledir = str(folder) + os.sep  # to_xml compiles: relative mesh paths resolve from here
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        compiled = pool.submit(spec.compile)
+        xml = xml_spec.to_xml()
+        (folder / "model.xml").write_text(xml, encoding="utf-8")
+        check = mujoco.MjModel.from_xml_path(str(folder / "model.xml"))
+        model = compiled.result()
+    mujoco.mj_saveModel(model, str(folder / "model.mjb"), None)
     (folder / "scene.xml").write_text(SCENE_TEMPLATE.read_text(encoding="utf-8"), encoding="utf-8")
-    check = mujoco.MjModel.from_xml_path(str(folder / "model.xml"))  # (the full template: ~100 s)
     reloaded = {"nq": check.nq, "nv": check.nv, "nu": check.nu}
     if tuple(reloaded.values()) != (model.nq, model.nv, model.nu):
         raise RuntimeError("exported model.xml does not reload with the same nq, nv, nu")
