@@ -48,3 +48,4 @@ def test_doctor_lists_the_versions_in_use(capsys):
     out = capsys.readouterr().out
     assert f"mujoco           {mujoco.__version__}" in out
     assert f"frankmj {metadata.version('frankmj')}" in out
+
