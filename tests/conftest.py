@@ -48,3 +48,19 @@ def jaw_hyoid_folder(tmp_path_factory):
     from converter.template import build_template
 
     return write_model_folder(build_template("jaw_hyoid"), tmp_path_factory.mktemp("jh") / "model")
+
+
+@pytest.fixture(scope="session")
+def jht_template():
+    """The jaw_hyoid_tongue template, built once per session."""
+    from converter.template import build_template
+
+    return build_template("jaw_hyoid_tongue")
+
+
+@pytest.fixture(scope="session")
+def jht_folder(jht_template, tmp_path_factory):
+    """A jaw-hyoid-tongue model folder exported once per session (about 5 s; tests/mjcf, sim, view)."""
+    from converter.mjcf.export import write_model_folder
+
+    return write_model_folder(jht_template, tmp_path_factory.mktemp("models") / "jht")

@@ -81,54 +81,16 @@ def write_trajectory(result: TrackingResult, path: Path) -> Path:
 def plot_activations(result: TrackingResult, path: Path, predefined: dict[str, float] | None = None,
                      predefined_time: np.ndarray | None = None, predefined_levels: np.ndarray | None = None,
                      threshold: float = 0.01, title: str = "") -> Path:
-    """Thesis Fig. 3.24 style: predefined activations dashed, estimated solid (controls above threshold)."""
-    import matplotlib
+    """activations.png: one panel per muscle group, left/right sides, predefined dashed
+    (:func:`converter.view.plots.plot_activations`; thesis Fig. 3.24 style)."""
+    from converter.view.plots import plot_activations as plot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    shown = [j for j, n in enumerate(result.control_names)
-             if result.activations[:, j].max() > threshold or (predefined and n in predefined)]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    cmap = plt.get_cmap("tab20")
-    for k, j in enumerate(shown):
-        name = result.control_names[j]
-        c = cmap(k % 20)
-        ax.plot(result.time, result.activations[:, j], "-", color=c, label=name)
-        if predefined_levels is not None and predefined_time is not None:
-            ax.plot(predefined_time, predefined_levels[:, j], "--", color=c)
-        elif predefined and name in predefined:
-            ax.axhline(predefined[name], ls="--", color=c)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("activation")
-    compared = predefined_levels is not None or bool(predefined)
-    suffix = "predefined (dashed) vs estimated (solid)" if compared else "estimated activations"
-    ax.set_title(f"{title}: {suffix}" if title else suffix)
-    ax.legend(fontsize=7, ncol=2, loc="upper left")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return plot(path, result.time, result.activations, result.control_names, predefined=predefined,
+                predefined_time=predefined_time, predefined_levels=predefined_levels, threshold=threshold, title=title)
 
 
 def plot_errors(result: TrackingResult, path: Path, title: str = "") -> Path:
-    """Mean marker error per part over time (mm)."""
-    import matplotlib
+    """errors.png: the error per part over time, mean +- sd (:func:`converter.view.plots.plot_errors`)."""
+    from converter.view.plots import plot_errors as plot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    for p in dict.fromkeys(result.marker_parts):
-        ix = [i for i, q in enumerate(result.marker_parts) if q == p]
-        ax.plot(result.time, 1e3 * result.errors[:, ix].mean(axis=1), label=p)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("mean marker error (mm)")
-    ax.set_title(title or "tracking error")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return plot(path, result.time, result.errors, result.marker_parts, title=title)

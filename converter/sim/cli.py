@@ -69,6 +69,7 @@ def simulate_into(scenario_path: str | Path, handle: ModelHandle, folder: Path, 
     traj.save(folder / "trajectory.npz")
     if render:
         images = render_state(handle.model, traj.qpos[-1], folder, "end")
+        images.append(section_rest_vs_end(handle, traj, folder / "section_rest_vs_end.png", scenario.name))
         result["images"] = [str((shown or folder) / p.name) for p in images]
     result["scenario"] = scenario.name
     result["timestep_s"] = float(handle.model.opt.timestep)
@@ -77,10 +78,26 @@ def simulate_into(scenario_path: str | Path, handle: ModelHandle, folder: Path, 
     return result
 
 
+def section_rest_vs_end(handle: ModelHandle, traj, path: Path, name: str) -> Path:
+    """The mid-sagittal section of the last frame of ``traj`` (filled) over its first (rest, dashed),
+    with the markers of both (:mod:`converter.view`)."""
+    from converter.view.figures import Points, draw_section
+    from converter.view.sections import section_of_state
+
+    rest, end = (section_of_state(handle.model, handle.index, traj.qpos[k], flexvert_xpos=traj.flexvert_xpos[k])
+                 for k in (0, -1))
+    markers = [handle.site_id[s] for s in handle.index.get("markers", {}).values() if s in handle.site_id]
+    points = [Points(traj.site_xpos[-1, markers], "markers (end, projected on y = 0)", "o", "k")] if markers else []
+    title = (f"{name}: mid-sagittal section, rest (t = {traj.time[0]:.2f} s) vs end (t = {traj.time[-1]:.2f} s)"
+             "\n(cf. thesis Fig. 3.23, end postures; Fig. 5.7, sections)")
+    return draw_section(path, end, under=rest, points=points, title=title, labels=("end", "rest"))
+
+
 def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: str | Path | OutputFolder,
                  render: bool = True, timestep: float | None = None, *, force: bool = False,
                  progress: bool = False, any_template: bool = False) -> dict:
-    """Run one scenario headless and write ``trajectory.npz``, ``summary.json`` and end-posture PNGs.
+    """Run one scenario headless and write ``trajectory.npz``, ``summary.json``, end-posture PNGs and
+    the mid-sagittal section of rest vs end (``section_rest_vs_end.png``).
 
     ``out``: the output folder (a path is checked as :class:`~converter.outdir.OutputFolder` of
     ``simulate``, with ``force``). Without ``model_dir`` the scenario's template is exported to a
@@ -138,7 +155,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", help="model folder written by export-mjcf (default: export the scenario's template)")
     add_out_options(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--no-render", action="store_true", help="skip the end-posture PNGs")
+    p.add_argument("--no-render", action="store_true", help="skip the end-posture PNGs and the section figure")
     add_timestep_option(p, "the simulation's")
     add_any_template_option(p)
     p.set_defaults(func=cmd_simulate)

@@ -1,0 +1,149 @@
+"""Mid-sagittal section figures (matplotlib, Agg backend; no display needed).
+
+Drawing convention, as the thesis and the field draw mid-sagittal views (thesis Fig. 2.5(a), the
+cine-MR slices of Fig. 5.2 and the model overlays of Fig. 5.7; the radiological display of a
+sagittal slice): the subject faces **left**. The horizontal axis is Badin x (posterior) increasing
+to the right, so anterior is on the left; the vertical axis is z (up). The viewer looks from the
+subject's left (-y) towards +y. Axes are labelled in millimetres with equal aspect and a 10 mm
+scale bar; the background is white.
+
+Soft parts are filled with a fixed colour per part (:data:`PART_COLOURS`) and outlined in a darker
+shade; bones are drawn as outlines (the segments of their surface cut). An overlay draws a second
+state (e.g. rest) as thin dashed outlines under the first (e.g. the end posture), filled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from converter.view.sections import Section
+
+#: Fill colours of the soft parts (any other part gets a grey).
+PART_COLOURS = {
+    "tongue": "#d9534f",       # red
+    "soft_palate": "#f0ad4e",  # orange
+    "face": "#e8c39e",         # skin
+    "pharynx": "#9b59b6",      # violet
+    "larynx": "#5bc0de",       # cyan
+}
+#: Outline colours of the bones (any other bone, e.g. a larynx cartilage, gets a dark grey).
+BONE_COLOURS = {
+    "jaw": "#1f3a93",     # dark blue
+    "maxilla": "#2e7d32",  # dark green (the hard palate's outline)
+    "cranium": "#555555",
+    "hyoid": "#6d4c41",    # brown
+}
+SOFT_DEFAULT, BONE_DEFAULT = "#9e9e9e", "#37474f"
+
+
+@dataclass
+class Points:
+    """Points to draw on a section (markers, targets): ``xyz`` (N, 3) m, drawn at their (x, z)."""
+
+    xyz: np.ndarray
+    label: str
+    marker: str = "o"
+    colour: str = "k"
+
+
+def _xz_mm(p: np.ndarray) -> np.ndarray:
+    return 1e3 * np.asarray(p)[..., [0, 2]]
+
+
+def _view_box(sections: list[Section], margin_mm: float = 6.0, reach_mm: float = 15.0) -> tuple[float, float, float, float]:
+    """(x0, x1, z0, z1) mm: the soft parts, jaw and hyoid of every section, grown to the cut of the
+    other bones within ``reach_mm`` of them (the hard palate above the tongue), with a margin; the
+    whole cut of the cranium would shrink the mouth to a corner."""
+    def pts(s: Section, near: bool) -> list[np.ndarray]:
+        out = [_xz_mm(b.segments.reshape(-1, 3)) for n, b in s.bones.items()
+               if len(b.segments) and (n in ("jaw", "hyoid")) == near]
+        return out + ([_xz_mm(p.points()) for p in s.soft.values() if len(p.corners)] if near else [])
+
+    core = [p for s in sections for p in pts(s, True)]
+    rest = [p for s in sections for p in pts(s, False)]
+    if not core:
+        core, rest = rest, []
+    if not core:
+        return (-50.0, 50.0, -50.0, 50.0)
+    c = np.concatenate(core)
+    lo, hi = c.min(axis=0), c.max(axis=0)
+    if rest:
+        r = np.concatenate(rest)
+        r = r[((r >= lo - reach_mm) & (r <= hi + reach_mm)).all(axis=1)]
+        if len(r):
+            lo, hi = np.minimum(lo, r.min(axis=0)), np.maximum(hi, r.max(axis=0))
+    lo, hi = lo - margin_mm, hi + margin_mm
+    return (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
+
+
+def _draw(ax, section: Section, *, filled: bool, linewidth: float, linestyle: str = "-", alpha: float = 1.0,
+          label: bool = True) -> None:
+    from matplotlib.collections import LineCollection, PolyCollection
+    from matplotlib.colors import to_rgb
+
+    for name, part in section.soft.items():
+        if not len(part.corners):
+            continue
+        colour = PART_COLOURS.get(name, SOFT_DEFAULT)
+        dark = tuple(0.6 * c for c in to_rgb(colour))
+        if filled:
+            ax.add_collection(PolyCollection(list(_xz_mm(part.corners)), facecolors=colour, edgecolors=colour,
+                                             linewidths=0.3, alpha=alpha, label=name if label else None, zorder=2))
+        ax.add_collection(LineCollection(list(_xz_mm(part.outline)), colors=[dark], linewidths=linewidth,
+                                         linestyles=linestyle, zorder=3,
+                                         label=(name if label and not filled else None)))
+    for name, bone in section.bones.items():
+        if not len(bone.segments):
+            continue
+        ax.add_collection(LineCollection(list(_xz_mm(bone.segments)), colors=[BONE_COLOURS.get(name, BONE_DEFAULT)],
+                                         linewidths=linewidth, linestyles=linestyle, zorder=4,
+                                         label=name if label else None))
+
+
+def _scale_bar(ax, box: tuple[float, float, float, float], length_mm: float = 10.0) -> None:
+    x0, x1, z0, z1 = box
+    x, z = x0 + 0.05 * (x1 - x0), z0 + 0.05 * (z1 - z0)
+    ax.plot([x, x + length_mm], [z, z], "k-", lw=3, solid_capstyle="butt", zorder=6)
+    ax.text(x + length_mm / 2, z + 0.015 * (z1 - z0), f"{length_mm:g} mm", ha="center", va="bottom", fontsize=8, zorder=6)
+
+
+def draw_section(path: str | Path, section: Section, *, under: Section | None = None, points: list[Points] = (),
+                 title: str = "", labels: tuple[str, str] = ("", ""), size_in: float = 7.0, dpi: int = 120) -> Path:
+    """Write a PNG of ``section`` (filled), optionally over ``under`` (thin dashed outlines), with
+    ``points``; ``labels`` name the two states in the legend (e.g. ("end", "rest"))."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    box = _view_box([section] + ([under] if under is not None else []))
+    fig, ax = plt.subplots(figsize=(size_in + 2.2, size_in * (box[3] - box[2]) / (box[1] - box[0]) + 0.9))
+    fig.patch.set_facecolor("white")
+    ax.set_facecolor("white")
+    if under is not None:
+        _draw(ax, under, filled=False, linewidth=0.8, linestyle="--", label=False)
+    _draw(ax, section, filled=True, linewidth=1.4)
+    for p in points:
+        xz = _xz_mm(np.asarray(p.xyz).reshape(-1, 3))
+        ax.plot(xz[:, 0], xz[:, 1], p.marker, color=p.colour, ms=3, label=p.label, zorder=5, ls="none")
+    handles, names = ax.get_legend_handles_labels()
+    if under is not None:
+        handles += [Line2D([], [], color="k", lw=1.4), Line2D([], [], color="k", lw=0.8, ls="--")]
+        names += [f"{labels[0] or 'state'} (filled, solid)", f"{labels[1] or 'reference'} (dashed)"]
+    ax.legend(handles, names, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    ax.set_xlim(box[0], box[1])
+    ax.set_ylim(box[2], box[3])
+    ax.set_aspect("equal")
+    _scale_bar(ax, box)
+    ax.set_xlabel("x (mm, posterior →; anterior on the left)")
+    ax.set_ylabel("z (mm, up)")
+    ax.set_title(title or "mid-sagittal section (y = 0)", fontsize=9)
+    ax.grid(alpha=0.15)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi, facecolor="white", bbox_inches="tight")
+    plt.close(fig)
+    return Path(path)
