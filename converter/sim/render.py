@@ -12,6 +12,16 @@ from converter.errors import FrankmjError
 CAMERAS = ("midsagittal", "oblique")
 
 
+def can_render() -> bool:
+    """Whether an offscreen renderer can be created on this machine (a GL backend: ``MUJOCO_GL``)."""
+    try:
+        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
+        with mujoco.Renderer(m, 8, 8):
+            return True
+    except Exception:
+        return False
+
+
 def render_state(model: mujoco.MjModel, qpos: np.ndarray, out_dir: str | Path, stem: str,
                  width: int = 640, height: int = 480) -> list[Path]:
     """Render ``qpos`` from the model's named cameras to ``out_dir/<stem>_<camera>.png``."""

@@ -1,6 +1,6 @@
 """The cut of a model state by a plane (default the mid-sagittal plane y = 0), exact and vectorised.
 
-* **Soft parts** (3D flexes): every tet crossing the plane is cut into a convex polygon, a triangle
+* **Soft parts** (3D flexes; tets from ``model.flex_elem``): every tet crossing the plane is cut into a convex polygon, a triangle
   (one vertex on one side) or a quad (two on each side), whose corners are the exact intersections
   of the tet's edges with the plane at the state's vertex positions (``data.flexvert_xpos``). The
   polygons of one part tile its cross-section (tets do not overlap), so their areas add up to the
@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+
+from converter.sim.forward import flex_elements
 
 #: The six edges of a tet as pairs of its corner indices.
 TET_EDGES = np.array([(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)])
@@ -171,13 +173,6 @@ def cut_triangles(vertices: np.ndarray, faces: np.ndarray, plane: Plane = MIDSAG
     return vertices[ends[..., 0]] + t[..., None] * (vertices[ends[..., 1]] - vertices[ends[..., 0]])
 
 
-def flex_tets(model: mujoco.MjModel, f: int) -> np.ndarray:
-    """(T, 4) global flex-vertex indices of the tets of 3D flex ``f`` (``model.flex_elem``)."""
-    num, dim = int(model.flex_elemnum[f]), int(model.flex_dim[f])
-    adr = int(model.flex_elemdataadr[f])
-    return model.flex_elem[adr: adr + num * (dim + 1)].reshape(num, dim + 1) + model.flex_vertadr[f]
-
-
 def bone_geoms(model: mujoco.MjModel, index: dict) -> dict[str, int]:
     """{rigid part name: geom id} of the mesh geoms whose mesh is a rigid part of ``model.json``."""
     parts = set(index.get("bodies", {}))
@@ -216,7 +211,7 @@ def section_of_state(model: mujoco.MjModel, index: dict, qpos: np.ndarray, plane
         f = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, name)
         if f < 0 or model.flex_dim[f] != 3:
             continue
-        cut = cut_tets(xpos, flex_tets(model, f), plane)
+        cut = cut_tets(xpos, flex_elements(model, f), plane)
         cut.name = name
         out.soft[name] = cut
     for name, g in bone_geoms(model, index).items():

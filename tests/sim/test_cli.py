@@ -13,22 +13,14 @@ import pytest
 from converter.cli import main
 from converter.errors import InputError
 from converter.mjcf.writer import WriterOptions, check_timestep
+from converter.sim.render import can_render
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 JSON_KEYS = {"stable", "t_end", "wall_s", "realtime_factor", "max_node_speed_m_s", "inverted_tets",
              "incisor_displacement_m", "tongue_dorsum_displacement_m"}
 
 
-def _can_render() -> bool:
-    try:
-        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
-        with mujoco.Renderer(m, 8, 8):
-            return True
-    except Exception:
-        return False
-
-
-@pytest.mark.skipif(not _can_render(), reason="no offscreen GL backend (set MUJOCO_GL=egl or osmesa)")
+@pytest.mark.skipif(not can_render(), reason="no offscreen GL backend (set MUJOCO_GL=egl or osmesa)")
 def test_simulate_json_contract_images_and_timestep(jht_folder, tmp_path, capsys):
     out = tmp_path / "a"
     rc = main(["simulate", str(SCENARIOS / "vowel_a.toml"), "--model", str(jht_folder), "--out", str(out),

@@ -5,26 +5,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import pytest
 
 from converter.cli import main
+from converter.sim.render import can_render
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 TONGUE_RGB = (0xD9, 0x53, 0x4F)  # converter.view.figures.PART_COLOURS["tongue"]
 
-
-def _can_render() -> bool:
-    try:
-        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
-        with mujoco.Renderer(m, 8, 8):
-            return True
-    except Exception:
-        return False
-
-
-needs_gl = pytest.mark.skipif(not _can_render(), reason="no offscreen GL backend (simulate renders its PNGs first)")
+needs_gl = pytest.mark.skipif(not can_render(), reason="no offscreen GL backend (simulate renders its PNGs first)")
 
 
 @pytest.fixture(scope="module")
