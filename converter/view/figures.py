@@ -1,9 +1,11 @@
 """Mid-sagittal section figures (matplotlib, Agg backend; no display needed).
 
-Drawing convention, as the thesis and the field draw mid-sagittal views (thesis Fig. 2.5(a), the
-cine-MR slices of Fig. 5.2 and the model overlays of Fig. 5.7; the radiological display of a
-sagittal slice): the subject faces **left**. The horizontal axis is Badin x (posterior) increasing
-to the right, so anterior is on the left; the vertical axis is z (up). The viewer looks from the
+Drawing convention: the subject faces **left**, as mid-sagittal views in the field are drawn
+(the radiological display of a sagittal MR slice, as in thesis Fig. 5.2 and the model overlays of
+Fig. 5.7) and as the model's own ``midsagittal`` camera looks (from -y, x to the right). The
+thesis's figures themselves could not be inspected here (only its text); the captions name
+mid-sagittal views without stating a side. The horizontal axis is Badin x (posterior) increasing
+to the right, so anterior is on the left; the vertical axis is z (up); the viewer looks from the
 subject's left (-y) towards +y. Axes are labelled in millimetres with equal aspect and a 10 mm
 scale bar; the background is white.
 
@@ -79,8 +81,15 @@ def _view_box(sections: list[Section], margin_mm: float = 6.0, reach_mm: float =
     return (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
 
 
-def _draw(ax, section: Section, *, filled: bool, linewidth: float, linestyle: str = "-", alpha: float = 1.0,
-          label: bool = True) -> None:
+def _inside(p: np.ndarray, box: tuple[float, float, float, float]) -> bool:
+    """Whether any of the points ``p`` (..., 3) m lies inside ``box`` (mm)."""
+    xz = _xz_mm(p.reshape(-1, 3))
+    return bool(((xz[:, 0] >= box[0]) & (xz[:, 0] <= box[1]) & (xz[:, 1] >= box[2]) & (xz[:, 1] <= box[3])).any())
+
+
+def _draw(ax, section: Section, box: tuple[float, float, float, float], *, filled: bool, linewidth: float,
+          linestyle: str = "-", alpha: float = 1.0, label: bool = True) -> None:
+    """Draw ``section``; only parts with a point inside ``box`` (mm) get a legend entry."""
     from matplotlib.collections import LineCollection, PolyCollection
     from matplotlib.colors import to_rgb
 
@@ -88,19 +97,20 @@ def _draw(ax, section: Section, *, filled: bool, linewidth: float, linestyle: st
         if not len(part.corners):
             continue
         colour = PART_COLOURS.get(name, SOFT_DEFAULT)
+        named = label and _inside(part.corners, box)
         dark = tuple(0.6 * c for c in to_rgb(colour))
         if filled:
             ax.add_collection(PolyCollection(list(_xz_mm(part.corners)), facecolors=colour, edgecolors=colour,
-                                             linewidths=0.3, alpha=alpha, label=name if label else None, zorder=2))
+                                             linewidths=0.3, alpha=alpha, label=name if named else None, zorder=2))
         ax.add_collection(LineCollection(list(_xz_mm(part.outline)), colors=[dark], linewidths=linewidth,
                                          linestyles=linestyle, zorder=3,
-                                         label=(name if label and not filled else None)))
+                                         label=(name if named and not filled else None)))
     for name, bone in section.bones.items():
         if not len(bone.segments):
             continue
         ax.add_collection(LineCollection(list(_xz_mm(bone.segments)), colors=[BONE_COLOURS.get(name, BONE_DEFAULT)],
                                          linewidths=linewidth, linestyles=linestyle, zorder=4,
-                                         label=name if label else None))
+                                         label=name if label and _inside(bone.segments, box) else None))
 
 
 def _scale_bar(ax, box: tuple[float, float, float, float], length_mm: float = 10.0) -> None:
@@ -125,8 +135,8 @@ def draw_section(path: str | Path, section: Section, *, under: Section | None = 
     fig.patch.set_facecolor("white")
     ax.set_facecolor("white")
     if under is not None:
-        _draw(ax, under, filled=False, linewidth=0.8, linestyle="--", label=False)
-    _draw(ax, section, filled=True, linewidth=1.4)
+        _draw(ax, under, box, filled=False, linewidth=0.8, linestyle="--", label=False)
+    _draw(ax, section, box, filled=True, linewidth=1.4)
     for p in points:
         xz = _xz_mm(np.asarray(p.xyz).reshape(-1, 3))
         ax.plot(xz[:, 0], xz[:, 1], p.marker, color=p.colour, ms=3, label=p.label, zorder=5, ls="none")
