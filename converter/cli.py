@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("demo", help="start here: template report, export a model, simulate the vowel /a/")
-    from converter.mjcf.cli import add_out_options
+    from converter.cli_options import add_out_options
 
     add_out_options(p, required=False, default="frankmj-demo")
     p.set_defaults(func=cmd_demo)

@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 
 from converter.errors import InputError
-from converter.mjcf.cli import add_out_options
+from converter.cli_options import add_out_options
 
 
 def _json_dict(text: str | None, what: str) -> dict:

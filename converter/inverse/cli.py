@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from converter.mjcf.cli import add_out_options, add_timestep_option
-from converter.sim.cli import add_any_template_option
+from converter.cli_options import add_any_template_option, add_out_options, add_timestep_option
 
 
 def cmd_track(args: argparse.Namespace) -> int:
@@ -42,7 +41,6 @@ def cmd_track(args: argparse.Namespace) -> int:
             print(f"  {p}: {v['mean']:.3f} +- {v['sd']:.3f} mm")
         print(f"  wall {result['wall_s']:.1f} s (x{result['realtime_factor']:.3f} real time); wrote {out.path}/")
     return 0 if result["stable"] else 1
-
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("track", help="inverse tracking: estimate activations that follow marker targets")

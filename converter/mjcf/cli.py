@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from converter.cli_options import add_out_options, add_timestep_option
 from converter.errors import InputError
 
 
@@ -48,23 +49,6 @@ def cmd_export(args: argparse.Namespace) -> int:
     print(f"wrote {folder}: nq {m.nq}, nv {m.nv}, nu {m.nu}, {m.ntendon} tendons, {m.nflex} flex, dt {m.opt.timestep:g} s "
           f"(reloaded from model.xml: nq {plain.get('nq')}, nv {plain.get('nv')}, nu {plain.get('nu')})")
     return 0
-
-
-def add_out_options(p: argparse.ArgumentParser, required: bool = True, default: str | None = None) -> None:
-    """The shared ``--out DIR`` and ``--force`` options (the rules: :mod:`converter.outdir`)."""
-    p.add_argument("--out", required=required, default=default, metavar="DIR",
-                   help="output folder: created, or replaced atomically if it holds this command's own unchanged "
-                        "output; any other non-empty folder is refused" + (f" (default {default})" if default else ""))
-    p.add_argument("--force", action="store_true",
-                   help="use --out even if it holds other files: the old folder is first renamed, untouched, to "
-                        "DIR.backup-<time> beside it (never the current directory or a folder holding an input)")
-
-
-def add_timestep_option(p: argparse.ArgumentParser, what: str) -> None:
-    """The shared ``--timestep S`` option (seconds; checked by :func:`converter.mjcf.writer.check_timestep`)."""
-    p.add_argument("--timestep", type=float, metavar="S",
-                   help=f"{what} time step in seconds (default the model's, 0.005); larger is faster and less "
-                        "accurate: README, Speed")
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from converter.mjcf.cli import add_out_options
+from converter.cli_options import add_out_options
 
 
 def handler(args: argparse.Namespace) -> int:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from typing import TYPE_CHECKING
 
-from converter.mjcf.cli import add_out_options, add_timestep_option
+from converter.cli_options import add_any_template_option, add_out_options, add_timestep_option
 from converter.outdir import OutputFolder
 
 if TYPE_CHECKING:
@@ -141,12 +141,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     else:
         print_summary(result, args.out)
     return 0 if result["stable"] else 1
-
-
-def add_any_template_option(p: argparse.ArgumentParser) -> None:
-    """``--any-template``: run a scenario on a model folder of another template than it names."""
-    p.add_argument("--any-template", action="store_true",
-                   help="run the scenario even if --model is a model of another template than its [scenario] template")
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from converter.mjcf.cli import add_out_options, add_timestep_option
+from converter.cli_options import add_out_options, add_timestep_option
 
 if TYPE_CHECKING:
     from converter.mjcf.writer import WriterOptions
