@@ -92,6 +92,19 @@ NODES_PER_TYPE: dict[str, int] = {"tet": 4, "pyramid": 5, "wedge": 6, "hex": 8}
 DEGENERATE_RTOL = 1e-12
 """A corner with ``det S / (||S||_F²/3)^(3/2)`` at or below this is degenerate (eta 0)."""
 
+DEGENERATE_VOLUME = 1e-6
+"""Elements whose rest volume is at most this fraction of the median of their kind have no shape:
+zero stiffness and no defined best-fit scale. The ASAP energy leaves them out, and so do the
+subject pipeline's shape and quality energies (their nodes still move with the lattice). The frank
+soft palate has one (1e-21 m^3)."""
+
+
+def degenerate(volumes: ArrayLike) -> NDArray[np.bool_]:
+    """Mask of the degenerate elements among ``volumes`` (E,) of one kind (see :data:`DEGENERATE_VOLUME`)."""
+    v = np.abs(np.asarray(volumes, dtype=float))
+    return v <= DEGENERATE_VOLUME * float(np.median(v)) if len(v) else np.zeros(0, dtype=bool)
+
+
 TET_CORNERS = np.array([(0, 1, 2, 3), (1, 2, 0, 3), (2, 0, 1, 3), (3, 1, 0, 2)], dtype=np.intp)
 """Tet corners ``(corner, n1, n2, n3)``; each edge triple is right-handed on a positive tet."""
 

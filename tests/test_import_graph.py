@@ -2,7 +2,8 @@
 -> reports), with the command-line modules on top.
 
 Library modules (everything but ``converter/cli.py`` and ``converter/*/cli.py``) may import only
-modules of their own package or of a package earlier in :data:`ORDER`; command-line modules may
+modules of their own package or of a package earlier in :data:`ORDER`, and never across a pair in
+:data:`SEPARATE`; command-line modules may
 import any library module and :mod:`converter.cli_options`, but no other command's module. The
 edges that break these rules today are listed in :data:`KNOWN` (issue 19 removes them): a new one
 fails this test, and so does a listed one that has gone (so the list only shrinks).
@@ -30,7 +31,13 @@ ORDER = [
     {"envs"},
 ]
 
+#: Library packages that must not use another even where the order allows it: the MJCF writer works
+#: from any template, registered or not, and registration knows nothing of the template.
+SEPARATE = {("mjcf", "registration"), ("mjcf", "subject"), ("registration", "template")}
+
 KNOWN = {
+    # the registration experiments of thesis sections 3.1.5 and 3.2.6 build the template themselves
+    ("converter.registration.experiments", "converter.template"),
     # a subject build writes the MJCF folder: the orchestration belongs above both
     ("converter.subject.pipeline", "converter.mjcf.writer"),
     ("converter.subject.pipeline", "converter.mjcf.export"),
@@ -81,6 +88,9 @@ def _violations(package: Path = PACKAGE) -> set[tuple[str, str]]:
                     bad.add((src, dst))
                 continue
             if _is_command(dst):
+                bad.add((src, dst))
+                continue
+            if (src.split(".")[1], dst.split(".")[1]) in SEPARATE:
                 bad.add((src, dst))
                 continue
             a, b = _layer(src), _layer(dst)

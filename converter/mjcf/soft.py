@@ -23,7 +23,7 @@ from converter.mjcf import dof_order
 from converter.mjcf import material as mj_material
 from converter.mjcf.options import NODE_BODY, VERTEX_BODY, VERTEX_SITE, ModelIndex, WriterOptions
 from converter.mjcf.tetsplit import TetSplit, split_to_tets
-from converter.registration.elements import degenerate
+from converter.quality import degenerate
 from converter.template.model import NodePoint, SoftPart, Template
 
 _AXES = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
@@ -68,7 +68,7 @@ def flex_tets(name: str, split: TetSplit) -> tuple[np.ndarray, str | None]:
     FRANK soft palate's flat source tet, mean ratio 5e-9), which freezes its vertices and ruins the
     conditioning of every step. Dropped: non-positive tets (the rare element with no positive split,
     one distorted face wedge), tets with mean ratio <= 1e-9, and degenerate ones by the project's
-    one rule (:func:`converter.registration.elements.degenerate`, 1e-6 of the median volume).
+    one rule (:func:`converter.quality.degenerate`, 1e-6 of the median volume).
 
     Raises:
         InputError: the dropped tets hold more than 0.01 % of the part's volume.

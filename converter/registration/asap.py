@@ -30,7 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from converter.registration.elements import ELEMENT_ORDER, FloatArray, IntArray, degenerate, stiffness_matrices
+from converter.quality import degenerate
+from converter.registration.elements import ELEMENT_ORDER, FloatArray, IntArray, stiffness_matrices
 from converter.registration.rigid import proper_rotation
 
 _MIN_SCALE = 1e-6
@@ -206,7 +207,7 @@ class _ElementGroup:
 class VolumeAsap:
     """ASAP energy of a volumetric mesh with one unit per element (see module docstring).
 
-    Degenerate rest elements (:func:`converter.registration.elements.degenerate`) have no unit."""
+    Degenerate rest elements (:func:`converter.quality.degenerate`) have no unit."""
 
     rest_nodes: FloatArray
     cells: dict[str, IntArray]

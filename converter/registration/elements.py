@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from converter.errors import InputError
+from converter.quality import DEGENERATE_VOLUME, degenerate  # noqa: F401  (the one rule, re-exported here)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -52,19 +53,6 @@ IDEAL_ELEMENTS: dict[str, FloatArray] = {
     ),
 }
 """Ideal (mean ratio 1) elements with unit edges, in the node order above."""
-
-
-DEGENERATE_VOLUME = 1e-6
-"""Elements whose rest volume is at most this fraction of the median of their kind have no shape:
-zero stiffness and no defined best-fit scale. The ASAP energy leaves them out, and so do the
-subject pipeline's shape and quality energies (their nodes still move with the lattice). The frank
-soft palate has one (1e-21 m^3)."""
-
-
-def degenerate(volumes: FloatArray) -> NDArray[np.bool_]:
-    """Mask of the degenerate elements among ``volumes`` (E,) of one kind (see :data:`DEGENERATE_VOLUME`)."""
-    v = np.abs(np.asarray(volumes, dtype=float))
-    return v <= DEGENERATE_VOLUME * float(np.median(v)) if len(v) else np.zeros(0, dtype=bool)
 
 
 def corner_matrices(x: FloatArray, kind: str) -> FloatArray:

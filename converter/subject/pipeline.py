@@ -39,7 +39,7 @@ import numpy as np
 from converter.errors import InputError, print_warning
 from converter.mjcf.writer import WriterOptions
 from converter.outdir import OutputFolder
-from converter.quality import mesh_quality
+from converter.quality import degenerate, mesh_quality
 from converter.registration import (
     Component,
     Landmarks,
@@ -49,7 +49,6 @@ from converter.registration import (
     transfer,
 )
 from converter.registration.correspondence import Pairs
-from converter.registration.elements import degenerate
 from converter.registration.establishment import EstablishmentConfig
 from converter.registration.metrics import surface_distance
 from converter.registration.proximity import TriangleMeshIndex
@@ -352,7 +351,7 @@ class _Context:
 
 
 def registration_cells(part: PartGeometry) -> dict[str, IntArray] | None:
-    """The part's cells without degenerate elements (:func:`converter.registration.elements.degenerate`)."""
+    """The part's cells without degenerate elements (:func:`converter.quality.degenerate`)."""
     if part.cells is None:
         return None
     from converter.quality import element_volumes
