@@ -50,7 +50,8 @@ element can cause it): the presolver then switches itself off.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import mujoco
@@ -69,6 +70,19 @@ _NO_SOLVE_TOLERANCE = 1e10
 #: The warnings MuJoCo 4.1's iterative smooth solve raises under CG on flex models (the
 #: preconditioned M + K solve stopping under-converged, reported as a singular inertia).
 _CG_SMOOTH_WARNINGS = (int(mujoco.mjtWarning.mjWARN_INERTIA),)
+
+
+@contextmanager
+def _options(model: mujoco.MjModel, **values) -> Iterator[None]:
+    """Set fields of ``model.opt`` for the duration of the block, then restore them."""
+    saved = {k: getattr(model.opt, k) for k in values}
+    for k, v in values.items():
+        setattr(model.opt, k, v)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            setattr(model.opt, k, v)
 
 
 def step2_from_presolved(model: mujoco.MjModel, data: mujoco.MjData, reset: Callable[[], None]) -> bool:
@@ -93,12 +107,10 @@ def step2_from_presolved(model: mujoco.MjModel, data: mujoco.MjData, reset: Call
     saved = [(int(data.warning[w].number), int(data.warning[w].lastinfo)) for w in _CG_SMOOTH_WARNINGS]
     for w, (number, _) in zip(_CG_SMOOTH_WARNINGS, saved):
         data.warning[w].number = max(number, 1)  # MuJoCo prints a warning only on its first count
-    solver = model.opt.solver
-    model.opt.solver = mujoco.mjtSolver.mjSOL_CG
     try:
-        mujoco.mj_step2(model, data)
+        with _options(model, solver=mujoco.mjtSolver.mjSOL_CG):
+            mujoco.mj_step2(model, data)
     finally:
-        model.opt.solver = solver
         for w, (number, lastinfo) in zip(_CG_SMOOTH_WARNINGS, saved):
             data.warning[w].number, data.warning[w].lastinfo = number, lastinfo
     if int(data.solver_niter[0]) == 0 and np.array_equal(np.asarray(data.qacc), warm):
@@ -208,12 +220,8 @@ class StepPresolver:
         m, s = self.model, self._scratch
         mujoco.mj_copyData(s, m, data)
         s.ctrl[:] = ctrl
-        tolerance, solver = m.opt.tolerance, m.opt.solver
-        m.opt.tolerance, m.opt.solver = _NO_SOLVE_TOLERANCE, mujoco.mjtSolver.mjSOL_CG
-        try:
+        with _options(m, tolerance=_NO_SOLVE_TOLERANCE, solver=mujoco.mjtSolver.mjSOL_CG):
             mujoco.mj_forwardSkip(m, s, mujoco.mjtStage.mjSTAGE_VEL, 1)
-        finally:
-            m.opt.tolerance, m.opt.solver = tolerance, solver
         return s
 
     def presolve(self, data: mujoco.MjData, ctrl: np.ndarray, qacc0: np.ndarray) -> PresolveResult | None:
@@ -223,7 +231,6 @@ class StepPresolver:
         A model on which it keeps failing is left to MuJoCo from then on, since the presolve would
         only add its cost: after 20 calls, when fewer than half converged or (as reported through
         :meth:`record`) fewer than half of the steps were certified by MuJoCo."""
-        m = self.model
         self.stats.calls += 1
         if not self.supported() or not self.enabled:
             self.stats.unsupported += 1
