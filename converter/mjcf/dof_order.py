@@ -26,7 +26,7 @@ factorisation of the node graph, so ``model.json`` can show what the order bough
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -62,31 +62,26 @@ class VertexOrder:
                 "node_graph_factor_nnz_file_order": self.factor_nnz_file_order}
 
 
-def coupling_graph(n: int, groups: Iterable[Sequence[int]]) -> sp.csr_matrix:
-    """Symmetric 0/1 adjacency (n, n) joining every pair of vertices of each group; indices < 0 are
-    skipped (vertices that are not node bodies)."""
+def coupling_graph(n: int, blocks: Iterable[np.ndarray]) -> sp.csr_matrix:
+    """Symmetric 0/1 adjacency (n, n) joining every pair of vertices within each group; ``blocks``
+    holds (groups, k) arrays of groups of k vertex indices (elements, equality or tendon pairs);
+    indices < 0 are skipped (vertices that are not node bodies)."""
     rows: list[np.ndarray] = []
     cols: list[np.ndarray] = []
-    for group in groups:
-        g = np.asarray(group, np.int64)
-        g = g[g >= 0]
-        if len(g) < 2:
+    for block in blocks:
+        g = np.asarray(block, np.int64)
+        if g.size == 0:
             continue
-        a, b = np.meshgrid(g, g, indexing="ij")
-        rows.append(a.ravel())
-        cols.append(b.ravel())
-    if not rows:
-        return sp.csr_matrix((n, n))
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    keep = r != c
-    adj = sp.coo_matrix((np.ones(int(keep.sum())), (r[keep], c[keep])), shape=(n, n)).tocsr()
+        k = g.shape[1]
+        a, b = np.repeat(g, k, axis=1).ravel(), np.tile(g, (1, k)).ravel()  # every ordered pair
+        keep = (a >= 0) & (b >= 0) & (a != b)
+        rows.append(a[keep])
+        cols.append(b[keep])
+    r = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+    c = np.concatenate(cols) if cols else np.zeros(0, np.int64)
+    adj = sp.coo_matrix((np.ones(len(r)), (r, c)), shape=(n, n)).tocsr()
     adj.data[:] = 1.0
     return adj
-
-
-def element_groups(elements: np.ndarray, graph_index: np.ndarray) -> np.ndarray:
-    """Each element's vertices as graph indices (-1 for vertices that are not node bodies)."""
-    return graph_index[np.asarray(elements, np.int64)]
 
 
 def elimination_order(adj: sp.spmatrix, method: OrderMethod) -> np.ndarray:

@@ -130,22 +130,21 @@ def node_body_order(template: Template, plans: dict[str, SoftPlan], opts: Writer
     """The free nodes of every soft part in dof order (:mod:`converter.mjcf.dof_order`)."""
     keys = [(name, n) for name, plan in plans.items() for n in plan.free]
     gid = {key: i for i, key in enumerate(keys)}
-    groups: list[np.ndarray] = []
-    for name, plan in plans.items():
+    blocks: list[np.ndarray] = []
+    for name, plan in plans.items():  # the flex elements, in graph indices (-1: not a node body)
         lookup = np.full(len(plan.nodes), -1, np.int64)
-        for n in plan.free:
-            lookup[n] = gid[(name, n)]
-        groups.extend(dof_order.element_groups(plan.tets, lookup))
-    for att in template.attachments.values():  # the FE-FE connect equalities
-        if att.kind == "embedded" and att.part in plans and att.target in plans and att.embedding:
-            for node, emb in zip(att.nodes, att.embedding):
-                k = int(emb.nodes[int(np.argmax(emb.weights))])
-                groups.append(np.array([gid.get((att.part, int(node)), -1), gid.get((att.target, k), -1)]))
+        lookup[plan.free] = [gid[(name, n)] for n in plan.free]
+        blocks.append(lookup[plan.tets])
+    pairs = [(gid.get((att.part, int(node)), -1), gid.get((att.target, emb.dominant_node), -1))
+             for att in template.attachments.values()  # the FE-FE connect equalities
+             if att.kind == "embedded" and att.part in plans and att.target in plans and att.embedding
+             for node, emb in zip(att.nodes, att.embedding)]
     for m in template.muscles.values():  # tendon segments between two node bodies
         for f in m.fascicles:
             ends = [gid.get((a.part, a.node), -1) if isinstance(a, NodePoint) else -1 for a in f]
-            groups.extend(np.array(pair) for pair in zip(ends[:-1], ends[1:]))
-    order = dof_order.vertex_order(dof_order.coupling_graph(len(keys), groups), opts.dof_order,
+            pairs.extend(zip(ends[:-1], ends[1:]))
+    blocks.append(np.array(pairs, np.int64).reshape(-1, 2))
+    order = dof_order.vertex_order(dof_order.coupling_graph(len(keys), blocks), opts.dof_order,
                                    opts.dof_direction)
     index.dof_order = order.summary()
     return [keys[i] for i in order.body_order]

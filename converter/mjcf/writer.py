@@ -195,7 +195,7 @@ def _site_for(spec: mujoco.MjSpec, anchor, template: Template, owners: dict, cac
     if isinstance(anchor, EmbeddedPoint):
         key = ("embedded", anchor.part, tuple(np.round(anchor.rest, 9)))
         if key not in cache:
-            k = int(anchor.nodes[int(np.argmax(anchor.weights))])
+            k = anchor.dominant_node
             offset = np.asarray(anchor.rest) - template.soft[anchor.part].nodes[k]
             cache[key] = _offset_site(spec, template, owners, anchor.part, k, offset, f"{anchor.part}_e{len(cache)}")
         return cache[key]
@@ -230,7 +230,7 @@ def _add_embedded_attachments(spec: mujoco.MjSpec, template: Template, owners: d
         n_eq = 0
         for node, emb in zip(att.nodes, att.embedding):
             body1, _ = owners[att.part][int(node)]
-            k = int(emb.nodes[int(np.argmax(emb.weights))])
+            k = emb.dominant_node
             body2, _ = owners[att.target][k]
             if body1 == body2 or not body1.startswith(f"{att.part}_v"):
                 continue

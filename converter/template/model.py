@@ -182,6 +182,11 @@ class EmbeddedPoint:
     weights: np.ndarray
     rest: np.ndarray
 
+    @property
+    def dominant_node(self) -> int:
+        """The node of the largest weight (the MJCF writer attaches the point to its body)."""
+        return int(self.nodes[int(np.argmax(self.weights))])
+
 
 @dataclass(frozen=True)
 class WorldPoint:

@@ -16,9 +16,9 @@ SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
 def test_fill_counts_match_closed_forms():
     n = 7
-    path = dof_order.coupling_graph(n, [[i, i + 1] for i in range(n - 1)])
+    path = dof_order.coupling_graph(n, [np.array([[i, i + 1] for i in range(n - 1)])])
     assert dof_order.factor_nnz(path, np.arange(n)) == 2 * n - 1  # a path eliminated end to end: no fill
-    star = dof_order.coupling_graph(n, [[0, k] for k in range(1, n)])
+    star = dof_order.coupling_graph(n, [np.array([[0, k] for k in range(1, n)])])
     assert dof_order.factor_nnz(star, np.arange(n)) == n * (n + 1) // 2  # hub first: L is full
     assert dof_order.factor_nnz(star, np.r_[1:n, 0]) == 2 * n - 1  # hub last: no fill
 
@@ -26,7 +26,7 @@ def test_fill_counts_match_closed_forms():
 @pytest.mark.parametrize("method", ["amd", "mmd"])
 def test_orders_are_permutations_that_eliminate_the_hub_last(method):
     n = 9
-    star = dof_order.coupling_graph(n, [[0, k, -1] for k in range(1, n)])  # -1: not a node body
+    star = dof_order.coupling_graph(n, [np.array([[0, k, -1] for k in range(1, n)])])  # -1: not a node body
     order = dof_order.vertex_order(star, method, "elimination")
     assert sorted(order.body_order.tolist()) == list(range(n))
     assert order.body_order[-1] == 0
@@ -42,7 +42,7 @@ def test_a_hex_lattice_is_ordered_with_much_less_fill_than_layer_by_layer():
     k = 10
     idx = np.arange(k**3).reshape(k, k, k)
     cells = [idx[i:i + 2, j:j + 2, l:l + 2].ravel() for i in range(k - 1) for j in range(k - 1) for l in range(k - 1)]
-    lattice = dof_order.coupling_graph(k**3, cells)
+    lattice = dof_order.coupling_graph(k**3, [np.array(cells)])
     order = dof_order.vertex_order(lattice, "amd")
     assert order.factor_nnz_file_order > 0.5 * k**3 * k**2
     assert order.factor_nnz < 0.8 * order.factor_nnz_file_order  # 0.74 at k = 10, falling with k
