@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from converter import __version__
+from converter.cli_options import add_out_options
 from converter.errors import FrankmjError
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede the first mujoco import
@@ -84,7 +85,7 @@ def cmd_data_check(args: argparse.Namespace) -> int:
     for p in paths:
         fetch(p)
     print(f"{len(paths)} ArtiSynth files present and verified")
-    problems = [r.problem() for r in check_versions() if r.problem()]
+    problems = [problem for r in check_versions() if (problem := r.problem())]
     for line in problems:
         print(f"frankmj: warning: {line}", file=sys.stderr)
     print(f"dependencies: {'as tested' if not problems else f'{len(problems)} differ from the tested set'} "
@@ -112,8 +113,6 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("demo", help="start here: template report, export a model, simulate the vowel /a/")
-    from converter.cli_options import add_out_options
-
     add_out_options(p, required=False, default="frankmj-demo")
     p.set_defaults(func=cmd_demo)
 

@@ -85,12 +85,15 @@ def tested_versions(path: Path = CONSTRAINTS) -> dict[str, str]:
     return pins
 
 
-def check_versions(extras: tuple[str, ...] = ("test",), constraints: Path = CONSTRAINTS) -> list[PackageStatus]:
-    """The status of every declared dependency (sorted by name)."""
+def check_versions(extras: tuple[str, ...] = ("test",), constraints: Path = CONSTRAINTS,
+                   names: tuple[str, ...] | None = None) -> list[PackageStatus]:
+    """The status of every declared dependency (sorted by name), or of those in ``names`` only."""
     tested = tested_versions(constraints)
     rows = []
     for req in declared_requirements(extras):
         name = canonicalize_name(req.name)
+        if names is not None and name not in names:
+            continue
         try:
             installed: str | None = metadata.version(req.name)
         except metadata.PackageNotFoundError:
@@ -100,9 +103,10 @@ def check_versions(extras: tuple[str, ...] = ("test",), constraints: Path = CONS
 
 
 def mujoco_warning() -> str | None:
-    """A warning line if the MuJoCo in use is outside frankmj's declared range, else None."""
-    for row in check_versions(extras=()):
-        if row.name == "mujoco" and (row.installed is None or not row.in_range):
+    """A warning line if the MuJoCo in use is outside frankmj's declared range, else None (run at
+    every command's start, so it looks MuJoCo up alone)."""
+    for row in check_versions(extras=(), names=("mujoco",)):
+        if not row.in_range:
             return (f"frankmj: warning: {row.problem()}; results may differ from the tested set "
                     f"(pip install -e . -c constraints.txt)")
     return None
