@@ -53,11 +53,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from converter.outdir import OutputFolder
     from converter.progress import stage_printer, wanted
     from converter.sim.cli import load_handle, print_summary, simulate_into
+    from converter.sim.scenario import load_scenario
     from converter.template import build_template
     from converter.template.report import format_report, template_report
 
-    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "vowel_a.toml"
-    out = OutputFolder(args.out, "demo", inputs=[scenario], force=args.force)
+    scenario_path = Path(__file__).resolve().parents[1] / "scenarios" / "vowel_a.toml"
+    scenario = load_scenario(scenario_path)
+    out = OutputFolder(args.out, "demo", inputs=[scenario_path], force=args.force)
     say = stage_printer(wanted())
     t0 = time.perf_counter()
     say("building the FRANK template")

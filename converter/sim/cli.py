@@ -49,16 +49,16 @@ def load_handle(model_dir: str | Path | None, scenario: Scenario | None, timeste
     return handle
 
 
-def simulate_into(scenario_path: str | Path, handle: ModelHandle, folder: Path, *, render: bool = True, shown: Path | None = None,
+def simulate_into(scenario: Scenario, handle: ModelHandle, folder: Path, *, render: bool = True, shown: Path | None = None,
                   model_label: str = "", progress: bool = False) -> dict:
-    """Run a scenario on ``handle`` and write ``trajectory.npz``, ``summary.json`` (and PNGs) into the
-    existing ``folder``; paths in the summary name ``shown`` (where the folder will end up) instead."""
+    """Run a loaded scenario on ``handle`` and write ``trajectory.npz``, ``summary.json`` (and PNGs)
+    into the existing ``folder``; paths in the summary name ``shown`` (where the folder will end up)
+    instead."""
     from converter.progress import time_bar
     from converter.sim.forward import simulate, summary
     from converter.sim.render import render_state
-    from converter.sim.scenario import compile_program, load_scenario
+    from converter.sim.scenario import compile_program
 
-    scenario = load_scenario(scenario_path)
     program = compile_program(scenario, handle.index, handle.actuator_id, handle.model.nu)
     update, close = time_bar(scenario.protocol.end, f"simulate {scenario.name}", progress)
     try:
@@ -113,7 +113,7 @@ def run_scenario(scenario_path: str | Path, model_dir: str | Path | None, out: s
     handle = load_handle(model_dir, scenario, timestep, any_template)
     label = str(model_dir) if model_dir else f"template {scenario.template} (exported to a temporary folder)"
     with out.writing() as staging:
-        return simulate_into(scenario_path, handle, staging, render=render, shown=out.path, model_label=label,
+        return simulate_into(scenario, handle, staging, render=render, shown=out.path, model_label=label,
                              progress=progress)
 
 

@@ -34,8 +34,7 @@ def build_subject_command(toml: str | Path, out_arg: str, command: str, *, force
                                             subject_inputs, write_subject_folder)
 
     subject = load_subject(toml)
-    if simulate:
-        load_scenario(simulate)  # a broken scenario fails now, not after the registration
+    scenario = load_scenario(simulate) if simulate else None  # a broken scenario fails now, not after the registration
     out = OutputFolder(out_arg, command, inputs=[*subject_inputs(subject), simulate], force=force)
     options = BuildOptions(settings=settings, writer=writer)
     announce_input_warnings(subject, options)
@@ -49,13 +48,13 @@ def build_subject_command(toml: str | Path, out_arg: str, command: str, *, force
         say(f"writing and compiling the subject model into {out.path}")
         write_subject_folder(result, staging, writer)
         summary = result.summary(str(out.path / "model.xml"))
-        if simulate:
+        if scenario is not None:
             from converter.sim.cli import load_handle, simulate_into
 
             say(f"simulating {simulate} on the subject model")
             run = staging / "report" / Path(simulate).stem
             run.mkdir()
-            sim = simulate_into(simulate, load_handle(staging, None), run, render=False,
+            sim = simulate_into(scenario, load_handle(staging, None), run, render=False,
                                 shown=out.path / "report" / run.name, model_label=str(out.path), progress=progress)
             stable = bool(sim["stable"])
             summary["simulation"] = {"scenario": sim.get("scenario"), "stable": stable, "inverted_tets": sim.get("inverted_tets")}
